@@ -1,0 +1,20 @@
+# Entry points a user types. Every target sets the machine up first (idempotent).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.setup-done
+
+.PHONY: setup demo test bench
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/setup.sh scripts/install_system_deps.sh
+	bash scripts/setup.sh $(VENV)
+	touch $(STAMP)
+
+demo: setup          ## the main job on the embedded default (no downloads, no GPU)
+	$(PY) -m movebench.demo
+
+test: setup          ## the whole test suite
+	$(PY) -m pytest -q
+
+bench: setup         ## latency / throughput tables (see docs/benchmarks.md)
+	$(PY) benchmarks/latency.py

@@ -1,0 +1,28 @@
+"""Pace-and-Path Correction: a closed-form, training-free correction of action chunks
+for a moving target, and its constrained-QP form.
+
+Public API (SPEC §1)::
+
+    ppc_opt.correct(chunk, v, *, mode="closed", accel=None, dp=None, tcp=None, q=None,
+                    config=None) -> Correction
+"""
+from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+try:  # TEMPORARY while the modules are being written in parallel (lead removes this guard)
+    from ppc_opt.errors import PPCError, PPCInputError
+    from ppc_opt.correct import Correction, BatchCorrection, correct, correct_batch
+    from ppc_opt.wrapper import PPC, ResetTrace
+except ImportError:  # pragma: no cover
+    pass
+
+__all__ = [
+    "CONSTRAINT_NAMES",
+    "PPCConfig",
+    "Correction",
+    "BatchCorrection",
+    "correct",
+    "correct_batch",
+    "PPC",
+    "ResetTrace",
+    "PPCError",
+    "PPCInputError",
+]

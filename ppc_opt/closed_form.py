@@ -1,0 +1,441 @@
+"""Closed forms of the PPC cost (SPEC §2; paper App. A).
+
+The cost over an execution window of ``n`` env steps is::
+
+    L(alpha, d) = 1/2 sum_{j=1..n} || j*alpha*dp + sigma_j - ptilde_j ||^2 + lam/2 sum_k ||d_k||^2
+    sigma_j = d_0 + ... + d_{j-1},   ptilde_j = j*dp + j*v + 1/2 j^2 a
+
+All vectors are metres per env step (``a``: metres per env step squared), world frame.
+
+Exact optimum (derived in docs/derivation.md). Write ``t = alpha - 1`` and stack the
+waypoint targets ``W = c v' + c2 a'/2`` with ``c_j = j`` and ``c2_j = j^2``. For fixed
+``t`` the cost is a ridge regression in ``d`` whose solution is
+``d = G (W - t c dp')`` with ``G = (S'S + lam I)^{-1} S'`` (``S`` the lower-triangular
+summation matrix), i.e.::
+
+    d_k = g1[k] * (v - t*dp) + g2[k] * a/2,      g1 = G c,  g2 = G c2
+
+and the reduced cost is a 1-D convex quadratic in ``t`` with minimiser::
+
+    t* = (dp.v + kappa * dp.a/2) / |dp|^2,       kappa = (c2' M c) / (c' M c),  M = I - S G
+
+``g1`` is the paper's Fibonacci / cosh profile (App. A.5, A.7); ``g2`` and ``kappa`` are
+the second-order coefficients that the paper's printed formulas (App. A.8) get wrong.
+Because the reduced cost is a convex quadratic in ``t``, clamping ``t`` to its interval
+and then taking ``d`` for that ``t`` is the exact optimum of the bound-constrained
+problem as well (SPEC §2 "Clamping").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable
+
+import numpy as np
+
+from ppc_opt.config import PPCConfig
+
+#: Below this planned per-step TCP displacement (m/step) the chunk "plans no
+#: translation": alpha is fixed at 1 and the path channel absorbs all of v (SPEC §2).
+DP_EPS_M = 1e-6
+
+
+def k_exec(alpha: float, T: int, K: int, H_eff: int, cap: int | None = None) -> int:
+    """Execution window ``max(K, min(ceil(T/alpha), T, H_eff))`` (paper App. A.9).
+
+    ``cap`` (the latch's ``T//4``, SPEC §4) bounds it from above; the result is never
+    below 1.
+    """
+    n = max(K, min(math.ceil(T / alpha - 1e-12), T, H_eff))
+    if cap is not None:
+        n = min(n, cap)
+    return max(1, n)
+
+
+# ---------------------------------------------------------------------------
+# Path profiles (first-order branch g1)
+
+
+def fibonacci_profile(n: int) -> np.ndarray:
+    """``1 - F_{2k+1}/F_{2n+1}``, k = 0..n-1: the lam = 1 path profile (paper eq. delta_fib).
+
+    Returns
+    -------
+    (n,) array, dimensionless.
+    """
+    fib = [0, 1]
+    while len(fib) <= 2 * n + 1:
+        fib.append(fib[-1] + fib[-2])
+    denom = float(fib[2 * n + 1])
+    return np.array([1.0 - fib[2 * k + 1] / denom for k in range(n)])
+
+
+def cosh_profile(n: int, lam: float) -> np.ndarray:
+    """``1 - cosh((k+1/2) w) / cosh((n+1/2) w)``, ``w = arccosh(1 + 1/(2 lam))`` (paper eq. delta_cosh).
+
+    Returns
+    -------
+    (n,) array, dimensionless. Equals :func:`fibonacci_profile` at ``lam = 1``.
+    """
+    w = math.acosh(1.0 + 0.5 / lam)
+    k = np.arange(n, dtype=float)
+    # Ratio of cosh written with exponentials of non-positive arguments: no overflow
+    # for large windows or small lam.
+    num = np.exp((k - n) * w) + np.exp(-(k + n + 1.0) * w)
+    den = 1.0 + math.exp(-(2.0 * n + 1.0) * w)
+    return 1.0 - num / den
+
+
+def linear_profile(n: int) -> np.ndarray:
+    """``1 - k/n``: the "linear delta" ablation of the paper's Table 2."""
+    return 1.0 - np.arange(n, dtype=float) / n
+
+
+def lucas_profile(n: int) -> np.ndarray:
+    """The paper's printed second-order profile ``Lambda_k(n)`` (App. A.8), k = 0..n-1.
+
+    ``Lambda_k = (2k+1) - L_{2k+1} + F_{2k+1}/F_{2n+1} (L_{2n+1} - (2n+1))`` with Lucas
+    numbers ``L_0 = 2, L_1 = 1``. Kept for reproduction; it is not the optimum (SPEC §2).
+    """
+    fib = [0, 1]
+    luc = [2, 1]
+    while len(fib) <= 2 * n + 1:
+        fib.append(fib[-1] + fib[-2])
+        luc.append(luc[-1] + luc[-2])
+    tail = luc[2 * n + 1] - (2 * n + 1)
+    return np.array(
+        [(2 * k + 1) - luc[2 * k + 1] + fib[2 * k + 1] / fib[2 * n + 1] * tail for k in range(n)],
+        dtype=float,
+    )
+
+
+def paper_alpha_coefficient(n: int) -> float:
+    """The paper's second-order pace coefficient ``3n(n+1) / (4(2n+1))`` (= S3 / (2 S2))."""
+    return 3.0 * n * (n + 1) / (4.0 * (2 * n + 1))
+
+
+# ---------------------------------------------------------------------------
+# Exact coefficients per window
+
+
+@dataclass(frozen=True)
+class WindowCoefficients:
+    """Coefficients of the exact optimum for one window length ``n`` and weight ``lam``.
+
+    Attributes
+    ----------
+    n : int
+    lam : float
+    g1 : (n,) array
+        First-order path profile (equals :func:`cosh_profile`).
+    g2 : (n,) array
+        Response of ``d_k`` to ``a/2`` at fixed alpha.
+    kappa : float
+        ``t* = (dp.v + kappa dp.a/2) / |dp|^2``.
+    """
+
+    n: int
+    lam: float
+    g1: np.ndarray
+    g2: np.ndarray
+    kappa: float
+
+
+@lru_cache(maxsize=4096)
+def window_coefficients(n: int, lam: float) -> WindowCoefficients:
+    """Exact-optimum coefficients for window ``n`` (steps) and path weight ``lam`` (cached)."""
+    if n < 1:
+        raise ValueError(f"n: expected a window length >= 1, got {n}")
+    if not lam > 0:
+        raise ValueError(f"lam: expected a path-effort weight > 0, got {lam}")
+    S = np.tril(np.ones((n, n)))
+    G = np.linalg.solve(S.T @ S + lam * np.eye(n), S.T)
+    M = np.eye(n) - S @ G
+    c = np.arange(1, n + 1, dtype=float)
+    c2 = c * c
+    kappa = float(c2 @ M @ c) / float(c @ M @ c)
+    g1 = cosh_profile(n, lam)
+    g2 = G @ c2
+    g1.flags.writeable = False
+    g2.flags.writeable = False
+    return WindowCoefficients(n=n, lam=float(lam), g1=g1, g2=g2, kappa=kappa)
+
+
+@lru_cache(maxsize=256)
+def _profile(kind: str, n: int, lam: float) -> np.ndarray:
+    prof = linear_profile(n) if kind == "linear" else window_coefficients(n, lam).g1
+    prof.flags.writeable = False
+    return prof
+
+
+# ---------------------------------------------------------------------------
+# Single chunk
+
+
+@dataclass(frozen=True, slots=True)
+class ClosedForm:
+    """Result of :func:`solve_closed`.
+
+    Attributes
+    ----------
+    alpha : float
+        Pace factor used (after clamping to [1, T/K] and the optional filter).
+    alpha_raw : float
+        Unclamped optimum ``1 + t*`` (before clamp and filter).
+    n : int
+        Execution window (env steps) the deltas are computed for.
+    t : float
+        ``alpha - 1``.
+    deltas : (n, 3) array
+        Path offsets ``d_k`` (m/step).
+    residual : (3,) array
+        ``v - t dp``: the part of the target motion the pace channel leaves to the
+        path channel (``A*`` of the paper in first order), m/step.
+    """
+
+    alpha: float
+    alpha_raw: float
+    n: int
+    t: float
+    deltas: np.ndarray
+    residual: np.ndarray
+
+
+def _t_raw(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray | None,
+           dp_norm2: float, n: int, lam: float) -> float:
+    """Unclamped ``t = alpha - 1`` for window ``n`` under the configured variant."""
+    if not cfg.alpha_cos_theta:
+        # Ablation "alpha w/o cos-theta": magnitudes instead of projections.
+        dpn = math.sqrt(dp_norm2)
+        t = float(np.linalg.norm(v)) / dpn
+        if a is not None:
+            coef = (paper_alpha_coefficient(n) if cfg.second_order == "paper"
+                    else 0.5 * window_coefficients(n, lam).kappa)
+            t += coef * float(np.linalg.norm(a)) / dpn
+        return t
+    t = float(dp @ v) / dp_norm2
+    if a is not None:
+        if cfg.second_order == "paper":
+            t += paper_alpha_coefficient(n) * float(dp @ a) / dp_norm2
+        else:
+            t += 0.5 * window_coefficients(n, lam).kappa * float(dp @ a) / dp_norm2
+    return t
+
+
+def solve_closed(
+    dp: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray | None,
+    config: PPCConfig,
+    *,
+    lam: float | None = None,
+    kexec_cap: int | None = None,
+    alpha_filter: Callable[[float], float] | None = None,
+) -> ClosedForm:
+    """Closed-form PPC correction of one chunk (SPEC §2).
+
+    Parameters
+    ----------
+    dp : (3,) array
+        Representative planned per-step TCP displacement (m/step).
+    v : (3,) array
+        Target displacement per env step (m/step), already capped to ``V_max*dt``.
+    a : (3,) array or None
+        Target acceleration (m/step^2); ignored when ``config.second_order == "off"``.
+    config : PPCConfig
+        Chunk geometry, cost weight, variant and ablation switches. Inputs are assumed
+        validated (``ppc_opt.correct`` does it).
+    lam : float, optional
+        Overrides ``config.lam`` (the confidence filter's ``1/K_kal``, SPEC §4).
+    kexec_cap : int, optional
+        Upper bound on the execution window (the latch's ``T//4``).
+    alpha_filter : callable, optional
+        ``alpha -> alpha`` applied once to the clamped optimum (the Kalman filter);
+        the window and the path channel then follow the filtered alpha.
+
+    Returns
+    -------
+    ClosedForm
+    """
+    cfg = config
+    lam = cfg.lam if lam is None else float(lam)
+    if a is not None and (cfg.second_order == "off" or not a.any()):
+        a = None
+    T, K, H = cfg.T, cfg.K, cfg.H_eff
+    t_max = T / K - 1.0
+    dp_norm2 = float(dp @ dp)
+    pace_on = cfg.use_alpha and dp_norm2 > DP_EPS_M * DP_EPS_M
+
+    if pace_on:
+        # First-order t does not depend on n; with acceleration, kappa(n) does, and
+        # n = K_exec(alpha): iterate to a consistent (n, t), shrinking n only, so the
+        # loop ends (at most a few passes; usually one).
+        t_raw = _t_raw(cfg, dp, v, None, dp_norm2, H, lam)
+        n = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
+        if a is not None:
+            t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam)
+            for _ in range(T):
+                n_new = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
+                if n_new >= n:
+                    break
+                n = n_new
+                t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam)
+        t = min(max(t_raw, 0.0), t_max)
+    else:
+        t_raw = t = 0.0
+        n = k_exec(1.0, T, K, H, kexec_cap)
+
+    alpha = 1.0 + t
+    if alpha_filter is not None:
+        alpha = min(max(float(alpha_filter(alpha)), 1.0), T / K) if pace_on else 1.0
+        t = alpha - 1.0
+        n = k_exec(alpha, T, K, H, kexec_cap)
+
+    residual = v - t * dp if t != 0.0 else v.copy()
+    if not cfg.use_delta:
+        deltas = np.zeros((n, 3))
+    elif cfg.second_order == "paper":
+        deltas = _paper_deltas(cfg, dp, v, a, dp_norm2, n, lam, pace_on)
+    else:
+        base = v if not cfg.delta_perp_projection else residual
+        deltas = np.outer(_profile(cfg.path_profile, n, lam), base)
+        if a is not None:
+            deltas += np.outer(window_coefficients(n, lam).g2, 0.5 * a)
+    return ClosedForm(alpha=alpha, alpha_raw=1.0 + t_raw, n=n, t=t, deltas=deltas, residual=residual)
+
+
+def _paper_deltas(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray | None,
+                  dp_norm2: float, n: int, lam: float, pace_on: bool) -> np.ndarray:
+    """The paper's printed path channel: ``profile_k A* + Lambda_k(n) B*`` (App. A.8).
+
+    ``A* = v - (alpha_1 - 1) dp`` with ``alpha_1`` the clamped first-order pace (so
+    ``A* = v_perp`` unless clamped, App. A.4), ``B* = a_perp / 2``. ``Lambda`` is
+    defined by the paper at lam = 1 only and is used as printed for any lam.
+    """
+    if pace_on:
+        t1 = min(max(float(dp @ v) / dp_norm2, 0.0), cfg.T / cfg.K - 1.0) if cfg.use_alpha else 0.0
+        A = v if not cfg.delta_perp_projection else v - t1 * dp
+    else:
+        A = v
+    deltas = np.outer(_profile(cfg.path_profile, n, lam), A)
+    if a is not None:
+        a_perp = a - (float(dp @ a) / dp_norm2) * dp if dp_norm2 > DP_EPS_M * DP_EPS_M else a
+        if not cfg.delta_perp_projection:
+            a_perp = a
+        deltas += np.outer(lucas_profile(n), 0.5 * a_perp)
+    return deltas
+
+
+# ---------------------------------------------------------------------------
+# Batch (vectorised over chunks)
+
+
+@lru_cache(maxsize=64)
+def _tables(T: int, lam: float, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zero-padded coefficient tables indexed by window n = 0..T: g1 (T+1, T), g2, kappa (T+1,)."""
+    G1 = np.zeros((T + 1, T))
+    G2 = np.zeros((T + 1, T))
+    kap = np.zeros(T + 1)
+    for n in range(1, T + 1):
+        G1[n, :n] = _profile(kind, n, lam)
+        wc = window_coefficients(n, lam)
+        G2[n, :n] = wc.g2
+        kap[n] = wc.kappa
+    return G1, G2, kap
+
+
+def _k_exec_vec(alpha: np.ndarray, T: int, K: int, H: int, cap: int | None) -> np.ndarray:
+    n = np.maximum(K, np.minimum(np.minimum(np.ceil(T / alpha - 1e-12), T), H)).astype(np.int64)
+    if cap is not None:
+        n = np.minimum(n, cap)
+    return np.maximum(n, 1)
+
+
+def solve_closed_batch(
+    dp: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray | None,
+    config: PPCConfig,
+    *,
+    lam: float | None = None,
+    kexec_cap: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised :func:`solve_closed` over ``B`` chunks (same config for all).
+
+    Parameters
+    ----------
+    dp, v : (B, 3) arrays (m/step)
+    a : (B, 3) array or None (m/step^2)
+
+    Returns
+    -------
+    alpha : (B,) array
+    n : (B,) int array
+    deltas : (B, n_max, 3) array, rows ``>= n[b]`` are zero (m/step)
+    residual : (B, 3) array (m/step)
+
+    Notes
+    -----
+    Supports ``second_order`` "exact" and "off" and every ablation switch except
+    ``alpha_cos_theta=False`` with acceleration; other variants fall back to a loop over
+    :func:`solve_closed` (same results, not vectorised).
+    """
+    cfg = config
+    lam = cfg.lam if lam is None else float(lam)
+    if a is not None and cfg.second_order == "off":
+        a = None
+    if cfg.second_order == "paper" or (not cfg.alpha_cos_theta and a is not None):
+        return _batch_by_loop(dp, v, a, cfg, lam, kexec_cap)
+    T, K, H = cfg.T, cfg.K, cfg.H_eff
+    t_max = T / K - 1.0
+    G1, G2, KAP = _tables(T, lam, cfg.path_profile)
+    B = dp.shape[0]
+    dp2 = np.einsum("bi,bi->b", dp, dp)
+    pace_on = dp2 > DP_EPS_M * DP_EPS_M
+    if not cfg.use_alpha:
+        pace_on = np.zeros(B, dtype=bool)
+    safe = np.where(pace_on, dp2, 1.0)
+    if cfg.alpha_cos_theta:
+        t1 = np.einsum("bi,bi->b", dp, v) / safe
+    else:
+        t1 = np.linalg.norm(v, axis=1) / np.sqrt(safe)
+    t1 = np.where(pace_on, t1, 0.0)
+    n = _k_exec_vec(1.0 + np.clip(t1, 0.0, t_max), T, K, H, kexec_cap)
+    if a is not None:
+        dpa = np.where(pace_on, np.einsum("bi,bi->b", dp, a) / safe, 0.0)
+        t_raw = t1 + 0.5 * KAP[n] * dpa
+        for _ in range(T):
+            n_new = _k_exec_vec(1.0 + np.clip(t_raw, 0.0, t_max), T, K, H, kexec_cap)
+            shrink = n_new < n
+            if not shrink.any():
+                break
+            n = np.where(shrink, n_new, n)
+            t_raw = t1 + 0.5 * KAP[n] * dpa
+    else:
+        t_raw = t1
+    t = np.clip(t_raw, 0.0, t_max)
+    alpha = 1.0 + t
+    residual = v - t[:, None] * dp
+    n_max = int(n.max()) if B else 0
+    if not cfg.use_delta:
+        deltas = np.zeros((B, n_max, 3))
+    else:
+        base = v if not cfg.delta_perp_projection else residual
+        deltas = G1[n, :n_max, None] * base[:, None, :]
+        if a is not None:
+            deltas += G2[n, :n_max, None] * (0.5 * a)[:, None, :]
+    return alpha, n, deltas, residual
+
+
+def _batch_by_loop(dp, v, a, cfg, lam, kexec_cap):
+    res = [solve_closed(dp[b], v[b], None if a is None else a[b], cfg, lam=lam, kexec_cap=kexec_cap)
+           for b in range(dp.shape[0])]
+    n = np.array([r.n for r in res], dtype=np.int64)
+    n_max = int(n.max()) if len(res) else 0
+    deltas = np.zeros((len(res), n_max, 3))
+    for b, r in enumerate(res):
+        deltas[b, : r.n] = r.deltas
+    alpha = np.array([r.alpha for r in res])
+    residual = np.array([r.residual for r in res]).reshape(-1, 3)
+    return alpha, n, deltas, residual

@@ -1,0 +1,84 @@
+"""Configuration of the Pace-and-Path Correction operator (SPEC §2-§5, paper App. D)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+SecondOrder = Literal["exact", "paper", "off"]
+PathProfile = Literal["optimal", "linear"]
+DpSource = Literal["tcp", "chunk"]
+
+#: Constraint names understood by the QP (SPEC §5).
+CONSTRAINT_NAMES: tuple[str, ...] = ("pace_floor", "chunk_budget", "vmax", "workspace", "joint_velocity")
+
+#: xArm6 joint velocity limits (rad/s, SPEC §6).
+XARM6_QDOT_MAX_RADPS: tuple[float, ...] = (3.14, 3.14, 3.14, 3.14, 3.14, 3.14)
+
+
+@dataclass(frozen=True)
+class PPCConfig:
+    """All knobs of the operator. Defaults are the paper's (App. D).
+
+    Chunk geometry
+        T : steps of the policy chunk that enter the wrapper (rows beyond are unused).
+        K : floor of the execution window ``K_exec`` (env steps).
+        H_eff : ceiling of the execution window (env steps).
+    Cost
+        lam : path-effort weight lambda (dimensionless); 1 gives the Fibonacci profile.
+        second_order : ``"exact"`` (true optimum of the acceleration-aware cost, SPEC §2),
+            ``"paper"`` (the paper's printed formulas, for reproduction), ``"off"``.
+    Units
+        dt_s : control period (s). Displacements everywhere are metres per env step.
+        v_max_mps : TCP/target speed bound (m/s); the target signal is capped to
+            ``v_max_mps * dt_s`` per step and the ``vmax`` constraint uses it too.
+    Realised motion
+        dp_source : ``"tcp"`` (realised TCP motion over the last K steps, paper App. D)
+            or ``"chunk"`` (mean of the chunk's first K xyz rows).
+    Structural ablations (paper Table 2; all True/"optimal" = full PPC)
+        alpha_cos_theta : False drops the cos-theta projection: alpha = 1 + |v|/|dp|.
+        use_alpha : False fixes alpha = 1 (no pace channel).
+        path_profile : ``"optimal"`` (Fibonacci / cosh, the exact optimum) or ``"linear"``.
+        delta_perp_projection : False feeds the full v (not its perpendicular part) to
+            the path channel.
+        use_delta : False sets every delta to zero (no path channel).
+    Constraints (SPEC §5)
+        constraints : ``"default"`` or a tuple of names from ``CONSTRAINT_NAMES``.
+            ``"default"``: pace_floor, chunk_budget, vmax always; workspace when a TCP
+            position is given; joint_velocity when a Jacobian is given.
+        workspace_lo_m, workspace_hi_m : workspace box corners (m, world frame).
+        qdot_max_radps : joint velocity limits (rad/s), one per Jacobian column.
+        backend : QP backend name (``solvers`` registry).
+        solver_time_limit_s : per-solve time limit; past it the safe fallback is used.
+    Stateful wrapper (SPEC §4)
+        beta_in : inner EMA rate of the latch (the single free knob).
+        grasp_radius_m : TCP-object distance below which the wrapper bypasses.
+        kalman_q : process noise Q of the scalar Kalman filter on alpha.
+        kalman_beta_revert : mean reversion of that filter (0: random walk).
+        jump_threshold_m : one-step target displacement treated as a jump by the
+            nu_t gate when no simulator velocity is available (m per step).
+    """
+
+    T: int = 16
+    K: int = 2
+    H_eff: int = 10
+    lam: float = 1.0
+    second_order: SecondOrder = "exact"
+    dt_s: float = 0.05
+    v_max_mps: float = 1.0
+    dp_source: DpSource = "tcp"
+    alpha_cos_theta: bool = True
+    use_alpha: bool = True
+    path_profile: PathProfile = "optimal"
+    delta_perp_projection: bool = True
+    use_delta: bool = True
+    constraints: str | tuple[str, ...] = "default"
+    workspace_lo_m: tuple[float, float, float] = (-0.4, -0.4, 0.0)
+    workspace_hi_m: tuple[float, float, float] = (0.4, 0.4, 0.3)
+    qdot_max_radps: tuple[float, ...] = XARM6_QDOT_MAX_RADPS
+    backend: str = "daqp"
+    solver_time_limit_s: float = 1e-3
+    beta_in: float = 0.3
+    grasp_radius_m: float = 0.03
+    kalman_q: float = 1.8
+    kalman_beta_revert: float = 0.0
+    jump_threshold_m: float = 0.05

@@ -1,0 +1,295 @@
+"""Closed forms against an independent least-squares solution of the SPEC §2 cost."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ppc_opt import closed_form as cf
+from ppc_opt.config import PPCConfig
+
+
+def lstsq_optimum(dp, v, a, n, lam, t_fixed=None):
+    """Minimise the SPEC §2 cost over (t, d) by dense least squares (reference).
+
+    Residual rows: e_j = j t dp + sigma_j - (j v + j^2 a / 2), j = 1..n, and
+    sqrt(lam) d_k. With ``t_fixed`` the pace is held and only d is optimised.
+    """
+    a = np.zeros(3) if a is None else a
+    nv = 3 * n + (0 if t_fixed is not None else 1)
+    off = 0 if t_fixed is not None else 1
+    rows, rhs = [], []
+    for j in range(1, n + 1):
+        for i in range(3):
+            r = np.zeros(nv)
+            target = j * v[i] + 0.5 * j * j * a[i]
+            if t_fixed is None:
+                r[0] = j * dp[i]
+            else:
+                target -= j * t_fixed * dp[i]
+            for k in range(j):
+                r[off + 3 * k + i] = 1.0
+            rows.append(r)
+            rhs.append(target)
+    for k in range(n):
+        for i in range(3):
+            r = np.zeros(nv)
+            r[off + 3 * k + i] = math.sqrt(lam)
+            rows.append(r)
+            rhs.append(0.0)
+    x = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+    if t_fixed is not None:
+        return t_fixed, x.reshape(n, 3)
+    return x[0], x[1:].reshape(n, 3)
+
+
+def window_config(n, lam=1.0, **kw):
+    """A config whose execution window is exactly n for any alpha in [1, 2]."""
+    return PPCConfig(T=4 * n, K=n, H_eff=n, lam=lam, **kw)
+
+
+vec = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
+
+
+@pytest.mark.parametrize("n", range(1, 21))
+def test_fibonacci_equals_cosh_at_lambda_one(n):
+    np.testing.assert_allclose(cf.cosh_profile(n, 1.0), cf.fibonacci_profile(n), rtol=0, atol=1e-14)
+
+
+def test_fibonacci_k2_values_spec():
+    # SPEC §2: for K = 2 the optimum is (4/5, 3/5) A*; the paper's check line prints 2/5.
+    np.testing.assert_allclose(cf.fibonacci_profile(2), [0.8, 0.6], atol=1e-15)
+
+
+@given(n=st.integers(1, 16), lam=st.floats(0.1, 10.0))
+@settings(max_examples=60, deadline=None)
+def test_cosh_profile_is_the_ridge_solution(n, lam):
+    S = np.tril(np.ones((n, n)))
+    c = np.arange(1, n + 1, dtype=float)
+    g1 = np.linalg.solve(S.T @ S + lam * np.eye(n), S.T @ c)
+    np.testing.assert_allclose(cf.cosh_profile(n, lam), g1, rtol=1e-11, atol=1e-13)
+
+
+def test_cosh_profile_limits():
+    # lam -> 0: full compensation; lam -> inf: no offset (paper App. A.7).
+    np.testing.assert_allclose(cf.cosh_profile(6, 1e-6), np.ones(6), atol=1e-2)
+    np.testing.assert_allclose(cf.cosh_profile(6, 1e6), np.zeros(6), atol=1e-4)
+    assert np.all(np.isfinite(cf.cosh_profile(400, 1e-3)))
+
+
+@given(
+    n=st.integers(2, 16),
+    lam=st.floats(0.1, 10.0),
+    dp=vec, v=vec, a=vec,
+    second=st.booleans(),
+)
+@settings(max_examples=200, deadline=None)
+def test_exact_closed_form_equals_least_squares_optimum(n, lam, dp, v, a, second):
+    dp = 0.01 * dp + np.array([0.004, 0.0, 0.0])  # |dp| bounded away from 0
+    v = 0.003 * v
+    a = 0.0005 * a if second else None
+    t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam)
+    # Unconstrained: a wide chunk budget and a window pinned to n.
+    cfg = PPCConfig(T=1000 * n, K=n, H_eff=n, lam=lam)
+    if not 0.0 <= t_ref <= cfg.T / cfg.K - 1.0:
+        t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam, t_fixed=min(max(t_ref, 0.0), cfg.T / cfg.K - 1))
+    res = cf.solve_closed(dp, v, a, cfg)
+    assert res.n == n
+    assert res.t == pytest.approx(t_ref, rel=1e-8, abs=1e-10)
+    np.testing.assert_allclose(res.deltas, d_ref, rtol=1e-8, atol=1e-12)
+
+
+@given(lam=st.floats(0.1, 10.0), dp=vec, v=vec)
+@settings(max_examples=50, deadline=None)
+def test_first_order_alpha_formula_and_lambda_independence(lam, dp, v):
+    dp = 0.01 * dp + np.array([0.0, 0.005, 0.0])
+    v = 0.002 * v
+    cfg = PPCConfig(lam=lam, T=10_000)
+    res = cf.solve_closed(dp, v, None, cfg)
+    dpn = np.linalg.norm(dp)
+    expected = 1.0 + max((v @ dp) / dpn / dpn, 0.0)
+    assert res.alpha == pytest.approx(expected, rel=1e-12)
+    assert res.alpha == pytest.approx(cf.solve_closed(dp, v, None, PPCConfig(T=10_000)).alpha, rel=1e-12)
+    if v @ dp > 0:
+        # Unclamped first order: the residual is perpendicular to dp (A* = v_perp).
+        assert abs(res.residual @ dp) < 1e-12 * max(1.0, np.linalg.norm(v))
+
+
+def test_antagonistic_motion_clamps_alpha_and_path_absorbs_all_of_v():
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([-0.003, 0.002, 0.0])  # against the plan
+    cfg = window_config(5)
+    res = cf.solve_closed(dp, v, None, cfg)
+    assert res.alpha == 1.0
+    assert res.alpha_raw < 1.0
+    _, d_ref = lstsq_optimum(dp, v, None, 5, 1.0, t_fixed=0.0)
+    np.testing.assert_allclose(res.deltas, d_ref, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(res.residual, v)
+
+
+def test_chunk_budget_caps_alpha_at_T_over_K():
+    cfg = PPCConfig()  # T/K = 8
+    res = cf.solve_closed(np.array([0.001, 0, 0]), np.array([0.05, 0, 0]), None, cfg)
+    assert res.alpha == 8.0
+    assert res.alpha_raw == pytest.approx(51.0)
+    assert res.n == cfg.K
+
+
+@pytest.mark.parametrize(
+    "alpha,cap,expected",
+    [(1.0, None, 10), (1.6, None, 10), (1.7, None, 10), (2.0, None, 8), (3.0, None, 6),
+     (7.9, None, 3), (8.0, None, 2), (50.0, None, 2), (1.0, 4, 4), (3.0, 4, 4), (8.0, 4, 2)],
+)
+def test_k_exec(alpha, cap, expected):
+    assert cf.k_exec(alpha, 16, 2, 10, cap) == expected
+
+
+def test_k_exec_exact_division_does_not_round_up():
+    assert cf.k_exec(16 / 3, 16, 2, 10) == 3
+    assert cf.k_exec(1.0, 16, 2, 20) == 16
+
+
+@pytest.mark.parametrize("second_order", ["exact", "paper", "off"])
+@pytest.mark.parametrize("profile", ["optimal", "linear"])
+def test_zero_motion_is_exact_identity(second_order, profile):
+    cfg = PPCConfig(second_order=second_order, path_profile=profile)
+    res = cf.solve_closed(np.array([0.01, 0.002, -0.001]), np.zeros(3), np.zeros(3), cfg)
+    assert res.alpha == 1.0 and res.t == 0.0
+    assert res.n == 10
+    assert not res.deltas.any()
+
+
+def test_chunk_without_translation_is_valid():
+    v = np.array([0.002, -0.001, 0.0])
+    a = np.array([0.0002, 0.0, 0.0])
+    res = cf.solve_closed(np.zeros(3), v, a, PPCConfig())
+    assert res.alpha == 1.0
+    _, d_ref = lstsq_optimum(np.zeros(3), v, a, res.n, 1.0, t_fixed=0.0)
+    np.testing.assert_allclose(res.deltas, d_ref, rtol=1e-10, atol=1e-15)
+
+
+def test_paper_second_order_reproduces_printed_formulas_k2():
+    # Hand-computed for K = 2: F = 1,1,2,3,5; L = 2,1,3,4,7,11.
+    #   alpha coefficient 3*2*3/(4*5) = 0.9
+    #   Lambda_0 = 1 - L1 + F1/F5 (L5 - 5) = 1.2 ; Lambda_1 = 3 - L3 + F3/F5 (L5 - 5) = 1.4
+    np.testing.assert_allclose(cf.lucas_profile(2), [1.2, 1.4], atol=1e-15)
+    assert cf.paper_alpha_coefficient(2) == pytest.approx(0.9)
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([0.002, 0.001, 0.0])
+    a = np.array([0.0004, 0.0003, 0.0])
+    cfg = window_config(2, second_order="paper")
+    res = cf.solve_closed(dp, v, a, cfg)
+    assert res.alpha == pytest.approx(1.0 + 0.002 / 0.01 + 0.9 * 0.0004 / 0.01, rel=1e-12)
+    A = np.array([0.0, 0.001, 0.0])
+    B = np.array([0.0, 0.00015, 0.0])
+    expected = np.outer([0.8, 0.6], A) + np.outer([1.2, 1.4], B)
+    np.testing.assert_allclose(res.deltas, expected, rtol=1e-12, atol=1e-18)
+
+
+def cost(dp, v, a, lam, t, d):
+    n = d.shape[0]
+    a = np.zeros(3) if a is None else a
+    sigma = np.cumsum(d, axis=0)
+    j = np.arange(1, n + 1)[:, None]
+    e = j * t * dp + sigma - (j * v + 0.5 * j * j * a)
+    return 0.5 * float((e * e).sum()) + 0.5 * lam * float((d * d).sum())
+
+
+def test_paper_second_order_is_not_optimal_and_exact_is():
+    # MoveBench scale: arm 10 mm/step toward the target, which moves along the plan at
+    # 1 mm/step (2 cm/s) while decelerating at 0.2 mm/step^2 with a sideways component.
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([0.001, 0.0, 0.0])
+    a = np.array([-0.0002, 0.0001, 0.0])
+    n = 10
+    exact = cf.solve_closed(dp, v, a, window_config(n))
+    paper = cf.solve_closed(dp, v, a, window_config(n, second_order="paper"))
+    c_exact = cost(dp, v, a, 1.0, exact.t, exact.deltas)
+    c_paper = cost(dp, v, a, 1.0, paper.t, paper.deltas)
+    assert c_paper > 3.0 * c_exact
+    rel_d = np.abs(paper.deltas - exact.deltas).max() / np.abs(exact.deltas).max()
+    assert rel_d > 0.9  # SPEC §2: ~100 % on d
+    assert abs(paper.t - exact.t) > 2.0 * exact.t  # alpha - 1 off by a multiple
+
+
+@pytest.mark.parametrize("n", range(1, 13))
+def test_lucas_profile_is_exact_for_perpendicular_acceleration(n):
+    # The printed Lucas branch is right where the paper derived it (a perpendicular to
+    # dp at lam = 1); its error is the parallel spill and the pace coefficient.
+    np.testing.assert_allclose(cf.lucas_profile(n), cf.window_coefficients(n, 1.0).g2, rtol=1e-9, atol=1e-9)
+
+
+def test_ablations():
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([0.002, 0.001, 0.0])
+    base = cf.solve_closed(dp, v, None, window_config(4))
+    no_alpha = cf.solve_closed(dp, v, None, window_config(4, use_alpha=False))
+    assert no_alpha.alpha == 1.0
+    np.testing.assert_allclose(no_alpha.deltas, np.outer(cf.fibonacci_profile(4), v))
+    no_cos = cf.solve_closed(dp, v, None, window_config(4, alpha_cos_theta=False))
+    assert no_cos.alpha == pytest.approx(1.0 + np.linalg.norm(v) / 0.01)
+    lin = cf.solve_closed(dp, v, None, window_config(4, path_profile="linear"))
+    np.testing.assert_allclose(lin.deltas, np.outer([1.0, 0.75, 0.5, 0.25], base.residual))
+    no_perp = cf.solve_closed(dp, v, None, window_config(4, delta_perp_projection=False))
+    assert no_perp.alpha == base.alpha
+    np.testing.assert_allclose(no_perp.deltas, np.outer(cf.fibonacci_profile(4), v))
+    no_delta = cf.solve_closed(dp, v, None, window_config(4, use_delta=False))
+    assert no_delta.alpha == base.alpha and not no_delta.deltas.any()
+    off = cf.solve_closed(dp, v, np.array([0.001, 0, 0]), window_config(4, second_order="off"))
+    assert off.alpha == base.alpha
+    np.testing.assert_allclose(off.deltas, base.deltas)
+
+
+def test_window_follows_second_order_alpha():
+    # Pure acceleration along the plan: first-order alpha is 1 (window 10) but the
+    # second-order pace shortens the window; (n, alpha) must be consistent.
+    cfg = PPCConfig()
+    res = cf.solve_closed(np.array([0.005, 0, 0]), np.zeros(3), np.array([0.002, 0, 0]), cfg)
+    assert res.alpha > 2.0
+    assert res.n <= cf.k_exec(res.alpha, cfg.T, cfg.K, cfg.H_eff)
+
+
+def test_kexec_cap_and_alpha_filter():
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([0.004, 0.001, 0.0])
+    res = cf.solve_closed(dp, v, None, PPCConfig(), kexec_cap=4)
+    assert res.n == 4 and res.deltas.shape == (4, 3)
+    seen = []
+    res = cf.solve_closed(dp, v, None, PPCConfig(), alpha_filter=lambda al: seen.append(al) or 1.2)
+    assert seen == [pytest.approx(1.4)]
+    assert res.alpha == 1.2
+    np.testing.assert_allclose(res.residual, v - 0.2 * dp)
+
+
+@pytest.mark.parametrize("n,lam", [(0, 1.0), (3, 0.0), (3, -1.0)])
+def test_window_coefficients_reject_bad_arguments(n, lam):
+    with pytest.raises(ValueError):
+        cf.window_coefficients(n, lam)
+
+
+@given(
+    B=st.integers(1, 40),
+    seed=st.integers(0, 2**31),
+    second=st.booleans(),
+    lam=st.floats(0.2, 5.0),
+    cap=st.sampled_from([None, 4]),
+)
+@settings(max_examples=40, deadline=None)
+def test_batch_equals_loop(B, seed, second, lam, cap):
+    rng = np.random.default_rng(seed)
+    dp = rng.normal(size=(B, 3)) * 0.01
+    dp[rng.random(B) < 0.2] = 0.0
+    v = rng.normal(size=(B, 3)) * 0.003
+    a = rng.normal(size=(B, 3)) * 0.0005 if second else None
+    cfg = PPCConfig(lam=lam)
+    alpha, n, deltas, residual = cf.solve_closed_batch(dp, v, a, cfg, kexec_cap=cap)
+    for b in range(B):
+        r = cf.solve_closed(dp[b], v[b], None if a is None else a[b], cfg, kexec_cap=cap)
+        assert alpha[b] == pytest.approx(r.alpha, rel=1e-12)
+        assert n[b] == r.n
+        np.testing.assert_allclose(deltas[b, : r.n], r.deltas, rtol=1e-12, atol=1e-18)
+        assert not deltas[b, r.n:].any()
+        np.testing.assert_allclose(residual[b], r.residual, rtol=1e-12, atol=1e-18)
