@@ -162,9 +162,11 @@ def window_coefficients(n: int, lam: float) -> WindowCoefficients:
     return WindowCoefficients(n=n, lam=float(lam), g1=g1, g2=g2, kappa=kappa)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=1024)
 def _profile(kind: str, n: int, lam: float) -> np.ndarray:
-    prof = linear_profile(n) if kind == "linear" else window_coefficients(n, lam).g1
+    # The first-order profile needs no linear solve: a lam that changes every reset
+    # (the confidence filter's 1/K_kal) costs one cosh evaluation, not a solve.
+    prof = linear_profile(n) if kind == "linear" else cosh_profile(n, lam)
     prof.flags.writeable = False
     return prof
 

@@ -51,6 +51,10 @@ class PPCConfig:
         solver_time_limit_s : per-solve time limit; past it the safe fallback is used.
     Stateful wrapper (SPEC §4)
         beta_in : inner EMA rate of the latch (the single free knob).
+        latch_sticky : ``"prior"`` (default: the sticky factor counts only triggers
+            before the current one, so an isolated trigger latches exactly two resets as
+            the paper's calibration intends) or ``"paper"`` (the printed formula, which
+            holds an isolated trigger for four resets at the defaults; docs/wrapper.md).
         grasp_radius_m : TCP-object distance below which the wrapper bypasses.
         kalman_q : process noise Q of the scalar Kalman filter on alpha.
         kalman_beta_revert : mean reversion of that filter (0: random walk).
@@ -78,6 +82,7 @@ class PPCConfig:
     backend: str = "daqp"
     solver_time_limit_s: float = 1e-3
     beta_in: float = 0.3
+    latch_sticky: Literal["prior", "paper"] = "prior"
     grasp_radius_m: float = 0.03
     kalman_q: float = 1.8
     kalman_beta_revert: float = 0.0

@@ -1,0 +1,49 @@
+"""Open-loop chunk execution: the bare policy (SPEC §7; paper App. D).
+
+Execute ``min(horizon, T_policy)`` rows of each chunk, then re-query. The paper caps
+the execution horizon of every chunk-boundary method at 10 env steps ("Comparison
+Baseline Deployment"), so ``horizon = 10`` is the baseline every gain is measured
+against. Under inference latency ``d`` the executed rows are ``d .. d+H-1`` of each
+chunk (:mod:`movebench.latency`): the same number of rows, the stale ones dropped.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.policies.base import ChunkPolicy, Snapshot
+from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
+
+#: The paper's cap on the execution horizon of chunk-boundary methods (env steps).
+HORIZON_CAP = 10
+
+
+class OpenLoopWrapper(PlanWrapper):
+    """Execute ``horizon`` rows per chunk, then re-query.
+
+    Parameters
+    ----------
+    policy : ChunkPolicy
+    horizon : int
+        Execution horizon ``H`` (env steps per chunk), capped at the chunk's live rows.
+    delay_steps : int
+        Inference latency (env steps).
+    """
+
+    name = "open_loop"
+
+    def __init__(self, policy: ChunkPolicy, *, horizon: int = HORIZON_CAP,
+                 delay_steps: int = DEFAULT_DELAY_STEPS, initial_gripper: float = OPEN_GRIPPER) -> None:
+        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon: expected an int >= 1 (env steps per chunk), got {horizon!r}")
+        self.horizon = min(int(horizon), self.chunk_size)
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "horizon": self.horizon}
+
+    def _plan_rows(self, chunk: np.ndarray, stale: int, pending: PendingChunk,
+                   obs: Snapshot) -> tuple[np.ndarray, dict[str, Any]]:
+        return chunk[stale:stale + self.horizon], {}

@@ -1,0 +1,167 @@
+"""PPC in the loop: the stateful :class:`ppc_opt.PPC` as an execution wrapper (SPEC §4, §7).
+
+Every env step the adapter feeds PPC the realised TCP position
+(:meth:`ppc_opt.PPC.observe_tcp`) and updates the velocity source with the object's
+position. At each chunk reset (a chunk delivered by the latency model) it calls
+:meth:`ppc_opt.PPC.correct` with
+
+* the chunk's live rows (rows for ticks from now on; the stale ones are dropped as by
+  every wrapper, :mod:`movebench.latency`), padded to ``config.T`` rows by repeating
+  the last live row when latency left fewer -- the same "continue as it was heading"
+  rule :mod:`ppc_opt.warp` applies beyond ``T``;
+* the velocity source's estimate ``v`` (m/step), its acceleration (when the source
+  has one and ``use_accel``) and its variance ``v_var`` (PPC's confidence filter);
+* the current TCP position (grasp gate, workspace constraint), the object position
+  (grasp gate) and the simulator-reported object velocity (nu_t gate; None with
+  ``sim_velocity_gate=False``, which turns nu_t into the jump detector);
+* the joint state and, when the runner supplies ``jacobian_fn(qpos) -> (3, 6)``
+  (Pinocchio, :mod:`movebench.kinematics`), the TCP position Jacobian for the
+  ``joint_velocity`` constraint;
+
+executes ``Correction.chunk`` (its ``K_exec`` rows) and re-queries ``delay_steps``
+before they run out, like every :class:`~movebench.wrappers.base.PlanWrapper`.
+
+With a static target PPC's output is its input bit for bit and its window at
+``alpha = 1`` is ``min(T, H_eff) = 10``, the open-loop horizon: the adapter then
+executes exactly the open-loop baseline's actions (tests/movebench/test_wrappers.py).
+
+Per reset it records the PPC trace (:class:`ppc_opt.ResetTrace` fields) and the
+wrapper overhead: ``perf_counter`` around the :meth:`~ppc_opt.PPC.correct` call
+(``overhead_s``), the Jacobian evaluation separately (``jacobian_s``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from typing import Any, Callable
+
+import numpy as np
+
+from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.policies.base import ChunkPolicy, Snapshot
+from movebench.results import json_safe
+from movebench.velocity import VelocityEstimate, VelocitySource
+from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
+from ppc_opt import PPC, PPCConfig
+
+JacobianFn = Callable[[np.ndarray], np.ndarray]
+_MODES = ("closed", "qp", "auto")
+
+
+def pad_rows(rows: np.ndarray, T: int) -> np.ndarray:
+    """``rows`` extended to ``T`` rows by repeating its last row (unchanged if long enough)."""
+    n = rows.shape[0]
+    if n >= T:
+        return rows
+    if n == 0:
+        raise ValueError("chunk: no live rows left to correct (chunk_size <= delay_steps)")
+    return np.concatenate([rows, np.repeat(rows[-1:], T - n, axis=0)])
+
+
+class PPCWrapper(PlanWrapper):
+    """Pace-and-Path Correction around a chunk policy.
+
+    Parameters
+    ----------
+    policy : ChunkPolicy
+    velocity : VelocitySource
+        :class:`movebench.velocity.OracleVelocity` or ``TrackerVelocity`` (or any
+        object with ``reset(seed)`` / ``update(obj_pos) -> VelocityEstimate``).
+    mode : {"closed", "qp", "auto"}
+        :func:`ppc_opt.correct` mode.
+    config : PPCConfig, optional
+        Operator configuration (paper defaults).
+    jacobian_fn : callable, optional
+        ``qpos (6,) -> (3, 6)`` TCP position Jacobian (world frame, m/rad) for the
+        joint-velocity constraint.
+    use_accel : bool
+        Pass the source's acceleration estimate (second-order PPC) when it has one.
+    sim_velocity_gate : bool
+        Pass the simulator-reported object velocity to the nu_t gate (True in
+        simulation, as the paper); False: the gate is a jump detector.
+    delay_steps : int
+        Inference latency (env steps).
+    """
+
+    def __init__(self, policy: ChunkPolicy, velocity: VelocitySource, *, mode: str = "auto",
+                 config: PPCConfig | None = None, jacobian_fn: JacobianFn | None = None,
+                 use_accel: bool = True, sim_velocity_gate: bool = True,
+                 delay_steps: int = DEFAULT_DELAY_STEPS, initial_gripper: float = OPEN_GRIPPER) -> None:
+        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+        if mode not in _MODES:
+            raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
+        if not (callable(getattr(velocity, "update", None)) and callable(getattr(velocity, "reset", None))):
+            raise ValueError("velocity: expected a velocity source with reset(seed) and update(obj_pos_m)")
+        if jacobian_fn is not None and not callable(jacobian_fn):
+            raise ValueError("jacobian_fn: expected a callable qpos (6,) -> (3, 6) position Jacobian")
+        self.mode = mode
+        self.ppc = PPC(config, mode=mode)
+        self.velocity = velocity
+        self.jacobian_fn = jacobian_fn
+        self.use_accel = bool(use_accel)
+        self.sim_velocity_gate = bool(sim_velocity_gate)
+        if self.chunk_size - self.delay_steps < 1:
+            raise ValueError(f"delay_steps: {self.delay_steps} leaves no live row of a {self.chunk_size}-row chunk")
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return f"ppc_{self.mode}"
+
+    @property
+    def config_ppc(self) -> PPCConfig:
+        return self.ppc.config
+
+    def config(self) -> dict[str, Any]:
+        vcfg = self.velocity.config() if callable(getattr(self.velocity, "config", None)) \
+            else {"source": type(self.velocity).__name__}
+        return {**super().config(), "mode": self.mode, "ppc": json_safe(asdict(self.ppc.config)),
+                "velocity": vcfg, "jacobian": self.jacobian_fn is not None, "use_accel": self.use_accel,
+                "sim_velocity_gate": self.sim_velocity_gate}
+
+    def _reset_state(self, seed: int | None) -> None:
+        super()._reset_state(seed)
+        self.ppc.reset_episode()
+        self.velocity.reset(seed)
+        self._est: VelocityEstimate | None = None
+
+    def _observe(self, obs: Snapshot) -> None:
+        self._est = self.velocity.update(obs.obj_pos_m)
+        self.ppc.observe_tcp(obs.tcp_pos_m)
+
+    def _plan_rows(self, chunk: np.ndarray, stale: int, pending: PendingChunk,
+                   obs: Snapshot) -> tuple[np.ndarray, dict[str, Any]]:
+        live = chunk[stale:]
+        T = self.ppc.config.T
+        rows_in = pad_rows(live, T)
+        J = None
+        jac_s = 0.0
+        if self.jacobian_fn is not None:
+            t0 = time.perf_counter()
+            J = np.asarray(self.jacobian_fn(obs.qpos_rad), dtype=float)
+            jac_s = time.perf_counter() - t0
+        est = self._est
+        accel = est.accel if (self.use_accel and est.accel is not None) else None
+        t0 = time.perf_counter()
+        out = self.ppc.correct(
+            rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
+            obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
+            q=obs.qpos_rad, jacobian=J, v_var=float(est.var))
+        overhead = time.perf_counter() - t0
+        trace = json_safe(asdict(self.ppc.trace[-1]))
+        extra = {
+            "overhead_s": overhead,
+            "jacobian_s": jac_s,
+            "padded_rows": max(0, T - live.shape[0]),
+            "v": json_safe(est.v),
+            "v_var": float(est.var),
+            "alpha_cap": T / self.ppc.config.K,
+            "active_constraints": list(out.active_constraints),
+            "ppc": trace,
+        }
+        return out.chunk, extra
+
+    def diagnostics(self) -> dict[str, Any]:
+        """As the base class, with the PPC trace moved out of ``resets`` into ``ppc_trace``."""
+        d = super().diagnostics()
+        d["ppc_trace"] = [r.pop("ppc") for r in d["resets"]]
+        return d

@@ -1,0 +1,703 @@
+"""The public operator: ``correct`` one chunk, ``correct_batch`` many (SPEC §1).
+
+::
+
+    ppc_opt.correct(chunk, v, *, mode="closed", accel=None, dp=None, tcp=None, q=None,
+                    jacobian=None, config=None) -> Correction
+
+Modes (one cost, SPEC §2):
+
+* ``"closed"`` -- the closed form (unconstrained optimum; alpha clamped to
+  ``[1, T/K]``). Enforces no other constraint.
+* ``"qp"`` -- the constrained QP of SPEC §5 with ``config.backend``; on any solver
+  failure the safe fallback (the closed form projected onto the box constraints).
+* ``"auto"`` -- the closed form when the chunk it produces satisfies every enabled
+  constraint (it is then the exact QP optimum: the constraints are not active),
+  otherwise the QP.
+
+Decisions (docs/api.md): constraints hold on the *returned* chunk (the warped real
+chunk); the QP is solved over the window the closed form picks and the result is cut
+to ``K_exec`` of the QP's alpha when that is shorter; zero target motion returns the
+input rows bit for bit in every mode.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from time import perf_counter
+from typing import Callable
+
+import numpy as np
+
+from ppc_opt.closed_form import DP_EPS_M, k_exec, solve_closed, solve_closed_batch
+from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+from ppc_opt.errors import PPCInputError
+from ppc_opt.problem import (
+    ACTIVE_TOL,
+    FEAS_TOL,
+    build_problem,
+    constraint_margins,
+    pinv_position_jacobian,
+    project_steps,
+)
+from ppc_opt.warp import warp_batch, warp_chunk, warp_xyz
+
+MODES = ("closed", "qp", "auto")
+_CHUNK_UNITS = "(m/step, rad/step, gripper)"
+_EMPTY: tuple[str, ...] = ()
+_CLAMPS = ("pace_floor", "chunk_budget")
+_add_reduce = np.add.reduce
+
+
+@dataclass(frozen=True, slots=True)
+class Correction:
+    """Result of :func:`correct` (one chunk reset).
+
+    Attributes
+    ----------
+    chunk : (k_exec, 7) array
+        Rows to execute, in the input's layout (xyz m/step, rotation rad/step, gripper).
+    alpha : float
+        Pace factor used (1 = the policy's own pace).
+    k_exec : int
+        Rows in ``chunk`` (env steps to execute before the next policy query).
+    deltas : (k_exec, 3) array
+        Path offsets added to the warped chunk (m/step). For a projected or fallback
+        result: the effective offsets, ``chunk[:, :3]`` minus the warped plan.
+    residual : (3,) array
+        ``v - (alpha-1) dp``: target motion left to the path channel (m/step).
+    dp : (3,) array
+        Representative planned per-step TCP displacement used (m/step).
+    mode_used : str
+        ``"closed"``, ``"qp"``, ``"identity"`` or ``"fallback"``.
+    enabled_constraints : tuple of str
+    active_constraints : tuple of str
+        Enabled constraints at their bound on the returned chunk (within 1e-7).
+    status : str
+        ``"ok"``; ``"projected"`` (the solver's answer was clipped onto the box
+        constraints: solver tolerance or the warp's nonlinearity); ``"fallback"``
+        (solver failed, the projected closed form satisfies every constraint);
+        ``"unsatisfiable"`` (no chunk meets every enabled constraint: the least unsafe
+        one is returned, ``fallback_reason`` says which constraint);
+        ``"input_violates"`` (zero target motion: the input rows are returned
+        unchanged although they violate an enabled constraint, named in
+        ``fallback_reason``).
+    solver_status : str or None
+        The backend's status of the last solve (None: no solve).
+    iterations : int
+        Solver iterations summed over the solves of this call.
+    time_s : float
+        Wall time of the call (s).
+    fallback_reason : str or None
+    bypass_reason : str or None
+        Why the chunk was passed through unchanged (``identity`` callers: gates).
+    q : array or None
+        The joint state given by the caller, recorded as is.
+    """
+
+    chunk: np.ndarray
+    alpha: float
+    k_exec: int
+    deltas: np.ndarray
+    residual: np.ndarray
+    dp: np.ndarray
+    mode_used: str
+    enabled_constraints: tuple[str, ...]
+    active_constraints: tuple[str, ...]
+    status: str
+    solver_status: str | None
+    iterations: int
+    time_s: float
+    fallback_reason: str | None
+    bypass_reason: str | None
+    q: np.ndarray | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class BatchCorrection:
+    """Result of :func:`correct_batch` (closed form, ``B`` chunks).
+
+    Attributes
+    ----------
+    chunk : (B, n_max, 7) array
+        Rows to execute; rows ``>= k_exec[b]`` are zero padding.
+    k_exec : (B,) int array
+    alpha : (B,) array
+    deltas : (B, n_max, 3) array (m/step), zero-padded
+    residual : (B, 3) array (m/step)
+    dp : (B, 3) array (m/step)
+    time_s : float
+        Wall time of the whole batch (s).
+    """
+
+    chunk: np.ndarray
+    k_exec: np.ndarray
+    alpha: np.ndarray
+    deltas: np.ndarray
+    residual: np.ndarray
+    dp: np.ndarray
+    time_s: float
+
+
+# ---------------------------------------------------------------------------
+# Config validation, once per config object
+
+
+class _Ctx:
+    """What a validated config implies (cached per config object)."""
+
+    __slots__ = ("cfg", "T", "K", "H", "vcap", "vcap2", "explicit", "alpha_max")
+
+    def __init__(self, cfg: PPCConfig):
+        self.cfg = cfg
+        self.T, self.K, self.H = cfg.T, cfg.K, cfg.H_eff
+        self.vcap = cfg.v_max_mps * cfg.dt_s
+        self.vcap2 = self.vcap * self.vcap
+        self.explicit = None if cfg.constraints == "default" else tuple(cfg.constraints)
+        self.alpha_max = cfg.T / cfg.K
+
+
+_DEFAULT_CONFIG = PPCConfig()
+_CTX: dict[int, _Ctx] = {}
+
+
+def _positive_int(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise PPCInputError(name, "an integer >= 1 (env steps)", repr(value))
+    return int(value)
+
+
+def _positive_float(name: str, value: object, unit: str) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value)) from None
+    if not (math.isfinite(f) and f > 0):
+        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value))
+    return f
+
+
+def validate_config(cfg: PPCConfig) -> None:
+    """Raise :class:`PPCInputError` naming the first invalid field of ``cfg``."""
+    if not isinstance(cfg, PPCConfig):
+        raise PPCInputError("config", "a ppc_opt.PPCConfig or None", type(cfg).__name__)
+    T = _positive_int("config.T", cfg.T)
+    K = _positive_int("config.K", cfg.K)
+    H = _positive_int("config.H_eff", cfg.H_eff)
+    if not K <= H <= T:
+        raise PPCInputError("config.K/H_eff/T", "K <= H_eff <= T (env steps)", f"K={K}, H_eff={H}, T={T}")
+    _positive_float("config.lam", cfg.lam, "dimensionless")
+    _positive_float("config.dt_s", cfg.dt_s, "s")
+    _positive_float("config.v_max_mps", cfg.v_max_mps, "m/s")
+    if cfg.second_order not in ("exact", "paper", "off"):
+        raise PPCInputError("config.second_order", "'exact', 'paper' or 'off'", repr(cfg.second_order))
+    if cfg.path_profile not in ("optimal", "linear"):
+        raise PPCInputError("config.path_profile", "'optimal' or 'linear'", repr(cfg.path_profile))
+    if cfg.dp_source not in ("tcp", "chunk"):
+        raise PPCInputError("config.dp_source", "'tcp' or 'chunk'", repr(cfg.dp_source))
+    if cfg.constraints != "default":
+        names = cfg.constraints
+        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+            raise PPCInputError("config.constraints", f"'default' or a tuple of names from {CONSTRAINT_NAMES}",
+                                repr(names))
+        unknown = [n for n in names if n not in CONSTRAINT_NAMES]
+        if unknown:
+            raise PPCInputError("config.constraints", f"names from {CONSTRAINT_NAMES}", f"unknown {unknown}")
+    lo = np.asarray(cfg.workspace_lo_m, dtype=float)
+    hi = np.asarray(cfg.workspace_hi_m, dtype=float)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise PPCInputError("config.workspace_lo_m/hi_m", "two finite (3,) corners (m)",
+                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
+    if not np.all(lo < hi):
+        raise PPCInputError("config.workspace_lo_m/hi_m", "lo < hi in every axis (m)",
+                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
+    qd = np.asarray(cfg.qdot_max_radps, dtype=float)
+    if qd.ndim != 1 or qd.size == 0 or not np.all(np.isfinite(qd)) or not np.all(qd > 0):
+        raise PPCInputError("config.qdot_max_radps", "a non-empty tuple of finite limits > 0 (rad/s)",
+                            repr(cfg.qdot_max_radps))
+    if not isinstance(cfg.backend, str) or not cfg.backend:
+        raise PPCInputError("config.backend", "a backend name (str), see solvers.available()", repr(cfg.backend))
+    if cfg.solver_time_limit_s is not None:
+        _positive_float("config.solver_time_limit_s", cfg.solver_time_limit_s, "s")
+
+
+def _context(cfg: PPCConfig) -> _Ctx:
+    ctx = _CTX.get(id(cfg))
+    if ctx is not None and ctx.cfg is cfg:
+        return ctx
+    validate_config(cfg)
+    if len(_CTX) > 256:
+        _CTX.clear()
+    ctx = _CTX[id(cfg)] = _Ctx(cfg)
+    return ctx
+
+
+# ---------------------------------------------------------------------------
+# Input checks (cheap on the hot path: one shape test, one finiteness test)
+
+
+def _as_float_array(name: str, x: object, expected: str) -> np.ndarray:
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        return x
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise PPCInputError(name, expected, type(x).__name__) from None
+    return arr
+
+
+def _check_chunk(chunk: object, T: int, name: str = "chunk") -> np.ndarray:
+    expected = f"shape (T_policy >= {T}, 7) in {_CHUNK_UNITS}"
+    arr = _as_float_array(name, chunk, expected)
+    if arr.ndim != 2 or arr.shape[1] != 7 or arr.shape[0] < T:
+        raise PPCInputError(name, expected, arr.shape)
+    # One reduction instead of isfinite + all; a sum that overflows is re-checked.
+    if not math.isfinite(_add_reduce(arr, axis=None)) and not np.isfinite(arr).all():
+        raise PPCInputError(name, f"finite values {_CHUNK_UNITS}", "NaN or inf")
+    return arr
+
+
+def _check_vec3(name: str, x: object, unit: str) -> np.ndarray:
+    expected = f"shape (3,) in {unit}"
+    arr = _as_float_array(name, x, expected)
+    if arr.shape != (3,):
+        raise PPCInputError(name, expected, arr.shape)
+    if not (math.isfinite(arr[0]) and math.isfinite(arr[1]) and math.isfinite(arr[2])):
+        raise PPCInputError(name, f"finite values in {unit}", arr.tolist())
+    return arr
+
+
+def _check_lam(lam: object) -> float:
+    return _positive_float("lam", lam, "path-effort weight, dimensionless")
+
+
+def _check_cap(kexec_cap: object) -> int:
+    return _positive_int("kexec_cap", kexec_cap)
+
+
+def _check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
+    nj = len(cfg.qdot_max_radps)
+    expected = f"shape (3, {nj}) position Jacobian (m/rad), one column per config.qdot_max_radps entry"
+    arr = _as_float_array("jacobian", jacobian, expected)
+    if arr.shape != (3, nj):
+        raise PPCInputError("jacobian", expected, arr.shape)
+    if not np.isfinite(arr).all():
+        raise PPCInputError("jacobian", "finite values (m/rad)", "NaN or inf")
+    return arr
+
+
+def _check_q(q: object) -> np.ndarray:
+    arr = _as_float_array("q", q, "a 1-D joint state (rad)")
+    if arr.ndim != 1 or not np.isfinite(arr).all():
+        raise PPCInputError("q", "a finite 1-D joint state (rad)", arr.shape if arr.ndim != 1 else "NaN or inf")
+    return arr
+
+
+def _resolve_constraints(ctx: _Ctx, tcp, jacobian) -> tuple[str, ...]:
+    if ctx.explicit is None:
+        names = ("pace_floor", "chunk_budget", "vmax")
+        if tcp is not None:
+            names += ("workspace",)
+        if jacobian is not None:
+            names += ("joint_velocity",)
+        return names
+    names = ctx.explicit
+    if "workspace" in names and tcp is None:
+        raise PPCInputError("tcp", "a (3,) TCP position (m): the 'workspace' constraint is enabled", None)
+    if "joint_velocity" in names and jacobian is None:
+        raise PPCInputError("jacobian", "a (3, n_joints) position Jacobian: the 'joint_velocity' "
+                            "constraint is enabled", None)
+    return names
+
+
+# ---------------------------------------------------------------------------
+# Solvers (one reusable instance per backend name: persistent workspaces)
+
+_SOLVERS: dict[str, object] = {}
+
+
+def _solver(name: str):
+    s = _SOLVERS.get(name)
+    if s is None:
+        import solvers
+        from solvers.errors import SolverError
+
+        try:
+            s = solvers.get(name)
+        except SolverError as exc:
+            raise PPCInputError("config.backend", f"an installed QP backend, one of {solvers.installed()}",
+                                f"{name!r} ({exc})") from exc
+        _SOLVERS[name] = s
+    return s
+
+
+# ---------------------------------------------------------------------------
+# Public API
+
+
+def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: int | None = None,
+             reason: str | None = None, q: np.ndarray | None = None) -> Correction:
+    """Pass a chunk through unchanged: its first ``K_exec(alpha=1)`` rows, bit for bit.
+
+    Used by the stateful wrapper's gates (SPEC §4) and by :func:`correct` when the
+    target does not move.
+
+    Parameters
+    ----------
+    chunk : (T_policy, 7) array
+    config : PPCConfig, optional
+    kexec_cap : int, optional
+        Upper bound on the rows returned (the latch's ``T//4``).
+    reason : str, optional
+        Recorded as ``bypass_reason``.
+    """
+    t0 = perf_counter()
+    cfg = _DEFAULT_CONFIG if config is None else config
+    ctx = _context(cfg)
+    chunk = _check_chunk(chunk, ctx.T)
+    if kexec_cap is not None:
+        kexec_cap = _check_cap(kexec_cap)
+    dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K
+    return _identity(chunk, ctx, kexec_cap, dp, np.zeros(3), reason, q, t0)
+
+
+def _identity(chunk, ctx, kexec_cap, dp, residual, reason, q, t0, enabled=_EMPTY, status="ok",
+              why=None) -> Correction:
+    n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
+    return Correction(chunk[:n].copy(), 1.0, n, np.zeros((n, 3)), residual, dp, "identity", enabled, _EMPTY,
+                      status, None, 0, perf_counter() - t0, why, reason, q)
+
+
+def correct(
+    chunk: np.ndarray,
+    v: np.ndarray,
+    *,
+    mode: str = "closed",
+    accel: np.ndarray | None = None,
+    dp: np.ndarray | None = None,
+    tcp: np.ndarray | None = None,
+    q: np.ndarray | None = None,
+    jacobian: np.ndarray | None = None,
+    config: PPCConfig | None = None,
+    lam: float | None = None,
+    kexec_cap: int | None = None,
+    alpha_filter: Callable[[float], float] | None = None,
+) -> Correction:
+    """Correct one action chunk for a moving target (SPEC §1-§5).
+
+    Parameters
+    ----------
+    chunk : (T_policy, 7) array
+        Policy chunk: xyz (m/step, world frame), axis-angle rotation (rad/step),
+        gripper. ``T_policy >= config.T``; only the first ``T`` rows are used.
+    v : (3,) array
+        Target displacement per env step (m/step); capped to ``v_max_mps*dt_s``.
+    mode : {"closed", "qp", "auto"}
+    accel : (3,) array, optional
+        Target acceleration (m/step^2); used unless ``config.second_order == "off"``.
+    dp : (3,) array, optional
+        Realised per-step TCP displacement (m/step); None: mean of the chunk's first
+        ``K`` xyz rows.
+    tcp : (3,) array, optional
+        Current TCP position (m, world frame); enables/feeds ``workspace``.
+    q : array, optional
+        Joint state (rad); recorded in the result.
+    jacobian : (3, n_joints) array, optional
+        Position Jacobian at ``q`` (m/rad); enables/feeds ``joint_velocity``.
+    config : PPCConfig, optional
+    lam : float, optional
+        Path-effort weight overriding ``config.lam`` (the wrapper's ``1/K_kal``).
+    kexec_cap : int, optional
+        Upper bound on ``K_exec`` (the latch's ``T//4``).
+    alpha_filter : callable, optional
+        ``alpha -> alpha`` (the wrapper's Kalman filter), called once; the QP then
+        keeps that alpha fixed and optimises the path channel.
+
+    Returns
+    -------
+    Correction
+
+    Raises
+    ------
+    PPCInputError
+        Naming the argument, for any invalid input or config.
+    """
+    t0 = perf_counter()
+    cfg = _DEFAULT_CONFIG if config is None else config
+    ctx = _CTX.get(id(cfg))
+    if ctx is None or ctx.cfg is not cfg:
+        ctx = _context(cfg)
+    T = ctx.T
+    chunk = _check_chunk(chunk, T)
+    v = _check_vec3("v", v, "m/step")
+    if mode not in MODES:
+        raise PPCInputError("mode", f"one of {MODES}", repr(mode))
+    if accel is not None:
+        accel = _check_vec3("accel", accel, "m/step^2")
+        if cfg.second_order == "off" or not accel.any():
+            accel = None
+    if lam is not None:
+        lam = _check_lam(lam)
+    if kexec_cap is not None:
+        kexec_cap = _check_cap(kexec_cap)
+    if dp is None:
+        dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K     # = mean, without its overhead
+    else:
+        dp = _check_vec3("dp", dp, "m/step")
+    if tcp is not None:
+        tcp = _check_vec3("tcp", tcp, "m")
+    if jacobian is not None:
+        jacobian = _check_jacobian(jacobian, cfg)
+    if q is not None:
+        q = _check_q(q)
+    names = _resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
+
+    nv2 = float(v @ v)
+    if nv2 > ctx.vcap2:
+        v = v * (ctx.vcap / math.sqrt(nv2))
+    if accel is None and nv2 == 0.0:
+        if mode == "closed":
+            return _identity(chunk, ctx, kexec_cap, dp, v, None, q, t0, names)
+        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian)
+
+    cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter)
+    if mode == "closed":
+        out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
+        return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names,
+                          _clamps_active(cf, ctx, dp), "ok", None, 0, perf_counter() - t0, None, None, q)
+
+    jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
+    if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
+        out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+        if not margins or max(margins.values()) <= FEAS_TOL:
+            active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx, dp)
+            return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names, active,
+                              "ok", None, 0, perf_counter() - t0, None, None, q)
+    return _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
+                     alpha_filter is not None, t0)
+
+
+def _clamps_active(cf, ctx: _Ctx, dp: np.ndarray) -> tuple[str, ...]:
+    if cf.alpha_raw < 1.0:
+        return ("pace_floor",)
+    if cf.alpha_raw > ctx.alpha_max:
+        return ("chunk_budget",)
+    return _EMPTY
+
+
+def _closed_is_qp_optimum(cf, ctx: _Ctx, names: tuple[str, ...]) -> bool:
+    """The closed form clamps alpha to [1, T/K]: optimal only if those bounds are enabled when hit."""
+    if cf.alpha_raw < 1.0 and cf.alpha == 1.0 and "pace_floor" not in names:
+        return False
+    if cf.alpha_raw > ctx.alpha_max and "chunk_budget" not in names:
+        return False
+    return True
+
+
+def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian) -> Correction:
+    """Zero target motion in qp/auto: the input rows unchanged; constraint violations recorded."""
+    n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
+    jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
+    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0)
+    bad = [k for k, m in margins.items() if m > FEAS_TOL]
+    status, why = ("input_violates", f"input chunk violates {', '.join(bad)}") if bad else ("ok", None)
+    active = tuple(k for k, m in margins.items() if -ACTIVE_TOL <= m <= FEAS_TOL)
+    return Correction(chunk[:n].copy(), 1.0, n, np.zeros((n, 3)), v, dp, "identity", names, active, status,
+                      None, 0, perf_counter() - t0, why, None, q)
+
+
+# ---------------------------------------------------------------------------
+# The QP path (SPEC §5): solve, check the real chunk, re-solve at fixed alpha, project
+
+
+def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0):
+    T = ctx.T
+    xyz = chunk[:T, :3]
+    solver = _solver(cfg.backend)
+    cones = getattr(solver, "supports_cones", solver.name == "cvxpy")
+    limit = cfg.solver_time_limit_s
+    n = cf.n
+    iterations = 0
+    solver_status = None
+    reason = None
+    try:
+        prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
+                             alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones)
+        sol = solver.solve(prob.qp, time_limit_s=limit)
+        iterations += sol.iterations
+        solver_status = sol.status
+        if not sol.found:
+            reason = f"solver {cfg.backend}: {sol.status}"
+        else:
+            alpha, deltas = prob.decode(sol.x)
+            alpha = _clip_alpha(alpha, ctx, names)
+            if prob.alpha_free:
+                n = min(n, k_exec(alpha, T, ctx.K, ctx.H, kexec_cap))
+                deltas = deltas[:n]
+            out = warp_chunk(chunk, alpha, n, deltas, T)
+            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+            worst = max(margins.values()) if margins else -np.inf
+            if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
+                # The rows were linearised around the closed form's alpha; at the
+                # QP's alpha the real chunk differs: re-solve d with alpha fixed (exact).
+                prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha,
+                                     alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones)
+                sol = solver.solve(prob.qp, time_limit_s=limit)
+                iterations += sol.iterations
+                solver_status = sol.status
+                if not sol.found:
+                    reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
+                else:
+                    _, deltas = prob.decode(sol.x)
+                    out = warp_chunk(chunk, alpha, n, deltas, T)
+                    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+                    worst = max(margins.values()) if margins else -np.inf
+            if reason is None:
+                status = "ok"
+                if worst > FEAS_TOL:
+                    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names)
+                    status = "projected"
+                    deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
+                return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
+                               iterations, t0, None, q, ctx)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+        if isinstance(exc, PPCInputError):
+            raise
+        reason = f"solver {cfg.backend} raised {type(exc).__name__}: {exc}"
+    return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0)
+
+
+def _clip_alpha(alpha: float, ctx: _Ctx, names: tuple[str, ...]) -> float:
+    """Remove solver-tolerance excursions past the enabled pace bounds."""
+    if "pace_floor" in names and alpha < 1.0:
+        alpha = 1.0
+    if "chunk_budget" in names and alpha > ctx.alpha_max:
+        alpha = ctx.alpha_max
+    return alpha if alpha > 0.0 else 1.0
+
+
+def _project(chunk, out, alpha, n, tcp, jp, cfg, names):
+    steps = project_steps(out[:, :3], tcp, jp, cfg, names)
+    out = out.copy()
+    out[:, :3] = steps
+    return out, constraint_margins(steps, tcp, jp, cfg, names)
+
+
+def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0):
+    """SPEC §5 safe fallback: the closed form projected onto the box constraints."""
+    T = ctx.T
+    alpha = min(max(cf.alpha, 1.0), ctx.alpha_max)
+    n = cf.n
+    out = warp_chunk(chunk, alpha, n, cf.deltas, T)
+    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names)
+    deltas = out[:, :3] - warp_xyz(chunk[:T, :3], alpha, n)
+    return _finish(out, alpha, n, deltas, v, dp, "fallback", names, margins, "fallback", solver_status,
+                   iterations, t0, reason, q, ctx)
+
+
+def _finish(out, alpha, n, deltas, v, dp, mode_used, names, margins, status, solver_status, iterations, t0,
+            reason, q, ctx) -> Correction:
+    bad = [k for k, m in margins.items() if m > FEAS_TOL]
+    if bad:
+        status = "unsatisfiable"
+        why = f"no chunk meets {', '.join(bad)} (e.g. the TCP starts outside the workspace)"
+        reason = why if reason is None else f"{reason}; {why}"
+    dpn2 = float(dp @ dp)
+    pace_on = ctx.cfg.use_alpha and dpn2 > DP_EPS_M * DP_EPS_M
+    active = [k for k, m in margins.items() if m >= -ACTIVE_TOL]
+    if pace_on and "pace_floor" in names and alpha <= 1.0 + ACTIVE_TOL:
+        active.append("pace_floor")
+    if pace_on and "chunk_budget" in names and alpha >= ctx.alpha_max - ACTIVE_TOL:
+        active.append("chunk_budget")
+    t = alpha - 1.0 if pace_on else 0.0
+    residual = v - t * dp
+    return Correction(out, float(alpha), int(n), deltas, residual, dp, mode_used, names, tuple(active), status,
+                      solver_status, int(iterations), perf_counter() - t0, reason, None, q)
+
+
+# ---------------------------------------------------------------------------
+# Batch (closed form, vectorised)
+
+
+def correct_batch(
+    chunks: np.ndarray,
+    v: np.ndarray,
+    *,
+    accel: np.ndarray | None = None,
+    dp: np.ndarray | None = None,
+    config: PPCConfig | None = None,
+    lam: float | None = None,
+    kexec_cap: int | None = None,
+) -> BatchCorrection:
+    """Closed-form correction of ``B`` chunks at once (vectorised NumPy).
+
+    Equals calling ``correct(chunks[b], v[b], accel=..., dp=..., mode="closed")`` for
+    every ``b`` (rows past ``k_exec[b]`` are zero padding). NumPy arrays only: a torch
+    user passes ``tensor.cpu().numpy()``.
+
+    Parameters
+    ----------
+    chunks : (B, T_policy, 7) array
+    v : (B, 3) array (m/step)
+    accel : (B, 3) array, optional (m/step^2)
+    dp : (B, 3) array, optional (m/step); None: mean of each chunk's first K xyz rows.
+    config : PPCConfig, optional (one for the whole batch)
+    lam : float, optional
+    kexec_cap : int, optional
+
+    Returns
+    -------
+    BatchCorrection
+    """
+    t0 = perf_counter()
+    cfg = _DEFAULT_CONFIG if config is None else config
+    ctx = _context(cfg)
+    T = ctx.T
+    expected = f"shape (B, T_policy >= {T}, 7) NumPy array in {_CHUNK_UNITS}"
+    if not isinstance(chunks, np.ndarray):
+        raise PPCInputError("chunks", expected, type(chunks).__name__)
+    chunks = np.asarray(chunks, dtype=float)
+    if chunks.ndim != 3 or chunks.shape[2] != 7 or chunks.shape[1] < T or chunks.shape[0] < 1:
+        raise PPCInputError("chunks", expected, chunks.shape)
+    if not np.isfinite(chunks).all():
+        raise PPCInputError("chunks", f"finite values {_CHUNK_UNITS}", "NaN or inf")
+    B = chunks.shape[0]
+    v = _check_batch_vec("v", v, B, "m/step")
+    accel = None if accel is None else _check_batch_vec("accel", accel, B, "m/step^2")
+    if accel is not None and cfg.second_order == "off":
+        accel = None
+    dp = _add_reduce(chunks[:, : ctx.K, :3], axis=1) / ctx.K if dp is None else _check_batch_vec("dp", dp, B, "m/step")
+    if lam is not None:
+        lam = _check_lam(lam)
+    if kexec_cap is not None:
+        kexec_cap = _check_cap(kexec_cap)
+    nv = np.sqrt(np.einsum("bi,bi->b", v, v))
+    over = nv > ctx.vcap
+    if over.any():
+        v = v.copy()
+        v[over] *= (ctx.vcap / nv[over])[:, None]
+    alpha, n, deltas, residual = solve_closed_batch(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap)
+    if accel is not None:
+        static = ~(v.any(axis=1) | accel.any(axis=1))
+    else:
+        static = ~v.any(axis=1)
+    if static.any():
+        # Zero target motion: alpha = 1 and d = 0 exactly (SPEC §2 identity); the
+        # closed form gives that already, this makes it independent of rounding.
+        alpha[static] = 1.0
+        deltas[static] = 0.0
+    out = warp_batch(chunks, alpha, n, deltas, T)
+    return BatchCorrection(out, n, alpha, deltas, residual, dp, perf_counter() - t0)
+
+
+def _check_batch_vec(name: str, x: object, B: int, unit: str) -> np.ndarray:
+    expected = f"shape ({B}, 3) NumPy array in {unit}"
+    if not isinstance(x, np.ndarray):
+        raise PPCInputError(name, expected, type(x).__name__)
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (B, 3):
+        raise PPCInputError(name, expected, arr.shape)
+    if not np.isfinite(arr).all():
+        raise PPCInputError(name, f"finite values in {unit}", "NaN or inf")
+    return arr

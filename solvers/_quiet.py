@@ -1,0 +1,35 @@
+"""Silence C-level stdout for one-off calls (solver banners at build time only).
+
+Some solver libraries print from C with ``printf`` regardless of their verbosity
+settings (qpOASES prints its licence banner whenever a solver is created). Python's
+``sys.stdout`` cannot catch that, so file descriptor 1 is pointed at ``/dev/null``
+for the duration of the block. It is process-wide, so it is used only around
+workspace *builds* (rare, milliseconds), never around per-solve calls.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+
+
+@contextlib.contextmanager
+def c_stdout_silenced() -> Iterator[None]:
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (AttributeError, OSError, ValueError):  # no real fd 1 (e.g. some notebooks)
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        try:
+            sys.stdout.flush()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(devnull)

@@ -1,0 +1,187 @@
+"""The backend protocol: one ``solve(problem) -> QPSolution`` for every QP solver.
+
+Every backend instance is reusable and keeps one *workspace* per problem
+*structure* (shapes, which simple bounds exist, and for sparse solvers the
+nonzero pattern of ``P`` and ``A``). A second problem of the same structure
+updates the workspace in place and warm-starts from the previous solution; it
+never rebuilds it. ``setup_count`` counts builds, so tests (and users) can see
+that reuse happens.
+
+Time limits (SPEC §5: guard every solve with ~1 ms and fall back safely): the
+limit covers the per-solve phase (update + solve + glue), not the one-off build
+of a new structure's workspace, which ``prepare`` can do ahead of time. A backend
+that cannot stop itself is checked after the fact: a solve that took longer than
+the limit reports ``"time_limit"`` even if it converged, so a caller with a
+real-time budget sees the overrun.
+"""
+from __future__ import annotations
+
+import abc
+from math import isfinite
+from collections import OrderedDict
+from time import perf_counter
+from typing import Any, ClassVar, Union
+
+import numpy as np
+
+from solvers.errors import InvalidOptionError, InvalidProblemError
+from solvers.problem import QPProblem, QPSolution
+
+#: Every status a :class:`QPSolution` may carry.
+STATUSES = ("solved", "infeasible", "max_iter", "time_limit", "numerical_error", "error")
+
+#: What ``warm_start=`` accepts: a previous solution (primal and duals used where the
+#: backend can), a primal guess ``x`` of shape ``(n,)``, or None.
+WarmStart = Union[QPSolution, np.ndarray, None]
+
+
+def structure_key(problem: QPProblem) -> tuple:
+    """Shapes and bound presence of ``problem`` (cheap: no array is read)."""
+    return (
+        problem.P.shape, problem.q.shape, problem.A.shape, problem.l.shape, problem.u.shape,
+        None if problem.lb is None else problem.lb.shape,
+        None if problem.ub is None else problem.ub.shape,
+    )
+
+
+def split_warm_start(warm_start: WarmStart, n: int, m: int):
+    """``(x, y, z)`` from a warm start, each None where not available or mis-shaped."""
+    if warm_start is None:
+        return None, None, None
+    if isinstance(warm_start, QPSolution):
+        x, y, z = warm_start.x, warm_start.y, warm_start.z
+    else:
+        x, y, z = warm_start, None, None
+    x = x if x is not None and np.shape(x) == (n,) and np.all(np.isfinite(x)) else None
+    y = y if y is not None and np.shape(y) == (m,) and np.all(np.isfinite(y)) else None
+    z = z if z is not None and np.shape(z) == (n,) and np.all(np.isfinite(z)) else None
+    return x, y, z
+
+
+class Backend(abc.ABC):
+    """Base class of every QP backend.
+
+    Parameters
+    ----------
+    **options
+        Backend settings; the accepted names and their defaults are in the class
+        attribute ``defaults``. Every backend accepts ``time_limit_s`` (float or
+        None: the limit used when ``solve`` is called with ``time_limit_s=None``).
+
+    Attributes
+    ----------
+    name : str
+        Registry name (``"daqp"``, ``"osqp"`` ...).
+    options : dict
+        Effective settings.
+    setup_count : int
+        Number of workspaces built so far (one per new structure).
+    solve_count : int
+        Number of ``solve`` calls.
+    """
+
+    name: ClassVar[str] = ""
+    defaults: ClassVar[dict[str, Any]] = {}
+    #: Workspaces kept per instance (least recently used is dropped first). PPC
+    #: alternates between a handful of window lengths, each its own structure.
+    max_workspaces: ClassVar[int] = 32
+
+    def __init__(self, **options: Any):
+        unknown = set(options) - set(self.defaults) - {"time_limit_s"}
+        if unknown:
+            raise InvalidOptionError(self.name, unknown, [*self.defaults, "time_limit_s"])
+        self.options: dict[str, Any] = {"time_limit_s": None, **self.defaults, **options}
+        self.setup_count = 0
+        self.solve_count = 0
+        self._workspaces: OrderedDict[Any, Any] = OrderedDict()
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.options.items()
+                   if k != "time_limit_s" and self.defaults.get(k) != v}
+        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+
+    # ------------------------------------------------------------------ public
+    def prepare(self, problem: QPProblem) -> None:
+        """Build (or find) the workspace for ``problem``'s structure, without solving."""
+        self._workspace(problem)
+
+    def solve(self, problem: QPProblem, *, warm_start: WarmStart = None,
+              time_limit_s: float | None = None) -> QPSolution:
+        """Solve ``problem``.
+
+        Parameters
+        ----------
+        problem : QPProblem
+        warm_start : QPSolution or (n,) array or None
+            Starting point. Without it a reused workspace starts from the
+            previous solution of the same structure (the usual receding-horizon
+            warm start).
+        time_limit_s : float or None
+            Wall-time budget of this solve in s; None uses ``options["time_limit_s"]``
+            (None there: no limit).
+
+        Returns
+        -------
+        QPSolution
+            Never raises for a numerical failure: ``status`` tells. Raises
+            :class:`~solvers.errors.InvalidProblemError` for malformed input.
+        """
+        t0 = perf_counter()
+        self.solve_count += 1
+        limit = self.options["time_limit_s"] if time_limit_s is None else time_limit_s
+        setup_time = 0.0
+        t_solve = t0
+        try:
+            ws, setup_time = self._workspace(problem)
+            t_solve = perf_counter()
+            sol = self._solve(ws, problem, warm_start, limit)
+        except InvalidProblemError:
+            raise
+        except Exception as exc:  # a backend failure is a status, never an exception
+            sol = QPSolution("error", None, extras={"exception": repr(exc)})
+        t1 = perf_counter()
+        # x @ x is NaN/inf iff some entry is (or |x| > 1e154, equally unusable).
+        if sol.status == "solved" and not isfinite(float(sol.x @ sol.x)):
+            sol.status = "numerical_error"
+        if limit is not None and sol.status == "solved" and t1 - t_solve > limit:
+            sol.status = "time_limit"
+            sol.extras["time_limit_exceeded_s"] = t1 - t_solve
+        sol.solve_time_s = t1 - t0
+        sol.setup_time_s = setup_time
+        sol.backend = self.name
+        return sol
+
+    # ------------------------------------------------------------ for subclasses
+    def _key(self, problem: QPProblem) -> Any:
+        """Structure key; the default (shapes, bound presence) suits dense backends."""
+        return structure_key(problem)
+
+    def _fits(self, ws: Any, problem: QPProblem) -> bool:
+        """Whether ``ws`` (found under ``problem``'s key) can take ``problem`` as is."""
+        return True
+
+    @abc.abstractmethod
+    def _build(self, problem: QPProblem, previous: Any) -> Any:
+        """Build a workspace for ``problem`` (``previous``: the one that did not fit)."""
+
+    @abc.abstractmethod
+    def _solve(self, ws: Any, problem: QPProblem, warm_start: WarmStart,
+               time_limit_s: float | None) -> QPSolution:
+        """Load ``problem``'s data into ``ws``, solve, and return the solution."""
+
+    # ---------------------------------------------------------------- internal
+    def _workspace(self, problem: QPProblem) -> tuple[Any, float]:
+        key = self._key(problem)
+        ws = self._workspaces.get(key)
+        if ws is not None and self._fits(ws, problem):
+            self._workspaces.move_to_end(key)
+            return ws, 0.0
+        t0 = perf_counter()
+        problem.validate()
+        new = self._build(problem, ws)
+        self.setup_count += 1
+        self._workspaces[key] = new
+        self._workspaces.move_to_end(key)
+        while len(self._workspaces) > self.max_workspaces:
+            self._workspaces.popitem(last=False)
+        return new, perf_counter() - t0

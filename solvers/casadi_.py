@@ -1,0 +1,176 @@
+"""CasADi backend: ``casadi.conic`` built once per structure, selectable plugin.
+
+The conic solver is created once per structure (sparsity of ``P`` and ``A``,
+bound presence) with ``error_on_fail=False``, so an infeasible problem comes back
+as a status instead of an exception. It is evaluated through a
+``casadi.FunctionBuffer`` (``Function.buffer()``): every input and output is
+bound once, at build time, to a persistent NumPy array, and a solve writes the
+new numbers into those arrays and calls the buffer. That is the zero-copy form of
+the "one packed-vector Function" advice of SPEC §5: measured here (window 8,
+daqp plugin) 33 us per solve through the buffer versus 240 us through a
+packed-vector MX ``Function`` and 290 us through a keyword call.
+
+Plugins (``plugin=``): every QP plugin of the CasADi wheel works; the default is
+``daqp``, the fastest exact one measured here (docs/solvers.md has the table;
+``qrqp`` failed on a fifth of window-16 instances in SPEC §5). Plugin settings go
+in ``plugin_options`` and are merged over quiet defaults.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from solvers._quiet import c_stdout_silenced
+from solvers.base import Backend, WarmStart, split_warm_start
+from solvers.problem import QPProblem, QPSolution
+from solvers.sparsity import Pattern
+
+#: Plugin options that keep each plugin silent on the hot path.
+QUIET_OPTIONS: dict[str, dict[str, Any]] = {
+    "daqp": {},
+    "qpoases": {"printLevel": "none"},
+    "osqp": {"osqp": {"verbose": False, "polishing": False}},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "highs": {"highs": {"output_flag": False}},
+    "piqp": {"piqp": {"verbose": False}},
+    "proxqp": {},
+}
+
+# CasADi's daqp plugin reports DAQP's integer exit flag as return_status.
+_DAQP_FLAGS = {1: "solved", 2: "solved", -1: "infeasible", -4: "max_iter", -7: "time_limit"}
+
+
+def _status(stats: dict[str, Any]) -> str:
+    unified = stats.get("unified_return_status", "")
+    if stats.get("success") and unified == "SOLVER_RET_SUCCESS":
+        return "solved"
+    if unified == "SOLVER_RET_INFEASIBLE":
+        return "infeasible"
+    if unified == "SOLVER_RET_NAN":
+        return "numerical_error"
+    raw = stats.get("return_status")
+    if isinstance(raw, (int, np.integer)):
+        return _DAQP_FLAGS.get(int(raw), "numerical_error")
+    text = str(raw).lower()
+    if "infeasib" in text:
+        return "infeasible"
+    if "iter" in text or unified == "SOLVER_RET_LIMITED":
+        return "max_iter"
+    if "time" in text:
+        return "time_limit"
+    return "numerical_error"
+
+
+def _sparsity(pattern: Pattern) -> ca.Sparsity:
+    rows, cols = pattern.shape
+    return ca.Sparsity(rows, cols, pattern.indptr.tolist(), pattern.indices.tolist())
+
+
+class _Workspace:
+    __slots__ = ("solver", "buf", "eval", "P_pat", "A_pat", "inputs", "outputs", "h", "g",
+                 "a", "lba", "uba", "lbx", "ubx", "x0", "lam_x0", "lam_a0", "x", "cost",
+                 "lam_a", "lam_x", "solved_once")
+
+
+class CasADiBackend(Backend):
+    """``casadi.conic`` (= ``qpsol`` for QPs) with one plugin.
+
+    Options
+    -------
+    plugin : str
+        CasADi QP plugin: ``daqp`` (default), ``qpoases``, ``osqp``, ``qrqp``,
+        ``highs``, ``piqp``, ``proxqp`` ...
+    plugin_options : dict
+        Options of the conic/plugin, merged over :data:`QUIET_OPTIONS`.
+    reuse_solution : bool
+        Pass the previous solution of the same structure as ``x0``/``lam_*0``
+        when no ``warm_start`` is given. Off by default: it does not speed up
+        the daqp plugin and it derails qrqp (measured, docs/solvers.md).
+    """
+
+    name = "casadi"
+    defaults = {"plugin": "daqp", "plugin_options": {}, "reuse_solution": False}
+
+    def _fits(self, ws: _Workspace, problem: QPProblem) -> bool:
+        return ws.P_pat.fits(problem.P) and ws.A_pat.fits(problem.A)
+
+    def _build(self, problem: QPProblem, previous: _Workspace | None) -> _Workspace:
+        n, m = problem.n, problem.m
+        p_mask = (problem.P != 0) | (problem.P.T != 0) | np.eye(n, dtype=bool)
+        a_mask = problem.A != 0
+        if previous is not None:
+            p_mask |= previous.P_pat.mask()
+            a_mask |= previous.A_pat.mask()
+        ws = _Workspace()
+        ws.P_pat = Pattern.of(p_mask)
+        ws.A_pat = Pattern.of(a_mask)
+        plugin = self.options["plugin"]
+        opts = {**QUIET_OPTIONS.get(plugin, {}), **self.options["plugin_options"],
+                "error_on_fail": False}
+        with c_stdout_silenced():
+            ws.solver = ca.conic("ppc_qp", plugin,
+                                 {"h": _sparsity(ws.P_pat), "a": _sparsity(ws.A_pat)}, opts)
+        ws.buf, ws.eval = ws.solver.buffer()
+        ws.inputs = {}
+        for i, name in enumerate(ws.solver.name_in()):
+            arr = np.zeros(ws.solver.nnz_in(i))
+            ws.inputs[name] = arr
+            if arr.size:
+                ws.buf.set_arg(i, memoryview(arr))
+        ws.outputs = {}
+        for i, name in enumerate(ws.solver.name_out()):
+            arr = np.zeros(ws.solver.nnz_out(i))
+            ws.outputs[name] = arr
+            if arr.size:
+                ws.buf.set_res(i, memoryview(arr))
+        inp, out = ws.inputs, ws.outputs
+        ws.h, ws.g, ws.a = inp["h"], inp["g"], inp["a"]
+        ws.lba, ws.uba, ws.lbx, ws.ubx = inp["lba"], inp["uba"], inp["lbx"], inp["ubx"]
+        ws.x0, ws.lam_x0, ws.lam_a0 = inp["x0"], inp["lam_x0"], inp["lam_a0"]
+        ws.x, ws.cost, ws.lam_a, ws.lam_x = out["x"], out["cost"], out["lam_a"], out["lam_x"]
+        ws.lbx[...] = -np.inf
+        ws.ubx[...] = np.inf
+        ws.solved_once = False
+        return ws
+
+    def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
+               time_limit_s: float | None) -> QPSolution:
+        ws.h[...] = ws.P_pat.values(problem.P)
+        ws.g[...] = problem.q
+        if problem.m:
+            ws.a[...] = ws.A_pat.values(problem.A)
+            ws.lba[...] = problem.l
+            ws.uba[...] = problem.u
+        if problem.lb is not None:
+            ws.lbx[...] = problem.lb
+        if problem.ub is not None:
+            ws.ubx[...] = problem.ub
+        if warm_start is not None:
+            x0, y0, z0 = split_warm_start(warm_start, problem.n, problem.m)
+            if x0 is not None:
+                ws.x0[...] = x0
+            if y0 is not None:
+                ws.lam_a0[...] = y0
+            if z0 is not None:
+                ws.lam_x0[...] = z0
+        elif ws.solved_once and self.options["reuse_solution"]:
+            # Previous solution of this structure as the start (plugins that use it).
+            ws.x0[...] = ws.x
+            ws.lam_a0[...] = ws.lam_a
+            ws.lam_x0[...] = ws.lam_x
+        ws.eval()
+        ws.solved_once = True
+        stats = ws.buf.stats()
+        status = _status(stats)
+        extras = {"plugin": self.options["plugin"], "return_status": stats.get("return_status"),
+                  "unified_return_status": stats.get("unified_return_status")}
+        iterations = int(stats.get("iter_count", -1) or 0)
+        if status in ("infeasible", "error", "numerical_error"):
+            return QPSolution(status, None, iterations=max(iterations, 0), extras=extras)
+        has_bounds = problem.lb is not None or problem.ub is not None
+        return QPSolution(
+            status, ws.x.copy(), y=ws.lam_a.copy(), z=ws.lam_x.copy() if has_bounds else None,
+            objective=float(ws.cost[0]), iterations=max(iterations, 0), extras=extras,
+        )

@@ -1,0 +1,186 @@
+"""CVXPY reference backend: a DPP problem solved by Clarabel at tight tolerance.
+
+This is the ground truth the other backends are compared with (SPEC §5), not a
+real-time solver (a DPP re-solve costs ~1.5-2.5 ms here). Per structure (shapes,
+which bounds are finite, the cones) one ``cvxpy.Problem`` is built with
+``cvxpy.Parameter`` for every number, so a re-solve only re-canonicalises the
+parameter values.
+
+``P`` enters as ``1/2 ||F x||^2`` with ``F = diag(sqrt(w)) V'`` from the
+eigendecomposition ``P = V diag(w) V'`` (a quadratic form in a parameter matrix
+is not DPP; a parameter times the variable is). With ``use_cones=True`` every
+:class:`~solvers.problem.SecondOrderCone` of the problem is imposed exactly as
+``||F_i x + g_i||_2 <= r_i`` and the linear rows labelled ``cone.replaces`` are
+dropped (they are the polyhedral model the QP backends use instead);
+``use_cones=False`` keeps the rows and ignores the cones, which makes the
+problem identical to what the other backends solve.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import clarabel  # noqa: F401  (the solver; imported so a missing one is reported)
+import cvxpy as cp
+import numpy as np
+
+from solvers.base import Backend, structure_key, WarmStart
+from solvers.problem import QPProblem, QPSolution
+
+_STATUS = {
+    cp.OPTIMAL: "solved",
+    cp.OPTIMAL_INACCURATE: "numerical_error",
+    cp.INFEASIBLE: "infeasible",
+    cp.INFEASIBLE_INACCURATE: "infeasible",
+    cp.UNBOUNDED: "error",
+    cp.UNBOUNDED_INACCURATE: "error",
+}
+
+
+class _Workspace:
+    __slots__ = ("problem", "x", "F", "q", "rows_u", "rows_l", "A_u", "A_l", "u", "l",
+                 "idx_lb", "idx_ub", "lb", "ub", "cons_u", "cons_l", "cons_lb", "cons_ub",
+                 "cones", "cone_cons", "dropped")
+
+
+def _factor(P: np.ndarray) -> np.ndarray:
+    """``F`` with ``F'F = P`` for a symmetric PSD ``P`` (tiny negative eigenvalues -> 0)."""
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    return np.sqrt(np.maximum(w, 0.0))[:, None] * V.T
+
+
+class CVXPYBackend(Backend):
+    """CVXPY + Clarabel.
+
+    Options
+    -------
+    use_cones : bool
+        Impose ``problem.cones`` exactly (True, default) or use the linear rows.
+    tol : float
+        Clarabel's ``tol_gap_abs``, ``tol_gap_rel``, ``tol_feas`` and
+        ``tol_ktratio`` (1e-10: far below every QP backend's tolerance).
+    max_iter : int
+    solver_options : dict
+        Further Clarabel settings, passed through ``Problem.solve``.
+    """
+
+    name = "cvxpy"
+    defaults = {"use_cones": True, "tol": 1e-10, "max_iter": 200, "solver_options": {}}
+
+    def _dropped(self, problem: QPProblem) -> np.ndarray:
+        dropped = np.zeros(problem.m, dtype=bool)
+        if self.options["use_cones"] and problem.cones and problem.row_labels:
+            labels = np.asarray(problem.row_labels, dtype=object)
+            for cone in problem.cones:
+                dropped |= labels == cone.replaces
+        return dropped
+
+    def _key(self, problem: QPProblem) -> Any:
+        fin = lambda v: None if v is None else np.isfinite(v).tobytes()  # noqa: E731
+        cones = (tuple(c.F.shape for c in problem.cones)
+                 if self.options["use_cones"] else ())
+        return (structure_key(problem), fin(problem.l), fin(problem.u), fin(problem.lb),
+                fin(problem.ub), cones, self._dropped(problem).tobytes())
+
+    def _build(self, problem: QPProblem, previous: Any) -> _Workspace:
+        n = problem.n
+        ws = _Workspace()
+        ws.dropped = self._dropped(problem)
+        keep = ~ws.dropped
+        ws.x = x = cp.Variable(n)
+        ws.F = cp.Parameter((n, n))
+        ws.q = cp.Parameter(n)
+        constraints = []
+        ws.rows_u = np.flatnonzero(keep & np.isfinite(problem.u))
+        ws.rows_l = np.flatnonzero(keep & np.isfinite(problem.l))
+        ws.cons_u = ws.cons_l = ws.cons_lb = ws.cons_ub = None
+        if ws.rows_u.size:
+            ws.A_u = cp.Parameter((ws.rows_u.size, n))
+            ws.u = cp.Parameter(ws.rows_u.size)
+            ws.cons_u = ws.A_u @ x <= ws.u
+            constraints.append(ws.cons_u)
+        if ws.rows_l.size:
+            ws.A_l = cp.Parameter((ws.rows_l.size, n))
+            ws.l = cp.Parameter(ws.rows_l.size)
+            ws.cons_l = ws.A_l @ x >= ws.l
+            constraints.append(ws.cons_l)
+        ws.idx_lb = (np.zeros(0, dtype=int) if problem.lb is None
+                     else np.flatnonzero(np.isfinite(problem.lb)))
+        ws.idx_ub = (np.zeros(0, dtype=int) if problem.ub is None
+                     else np.flatnonzero(np.isfinite(problem.ub)))
+        if ws.idx_lb.size:
+            ws.lb = cp.Parameter(ws.idx_lb.size)
+            ws.cons_lb = x[ws.idx_lb] >= ws.lb
+            constraints.append(ws.cons_lb)
+        if ws.idx_ub.size:
+            ws.ub = cp.Parameter(ws.idx_ub.size)
+            ws.cons_ub = x[ws.idx_ub] <= ws.ub
+            constraints.append(ws.cons_ub)
+        ws.cones = []
+        ws.cone_cons = []
+        if self.options["use_cones"]:
+            for cone in problem.cones:
+                F = cp.Parameter(cone.F.shape)
+                g = cp.Parameter(cone.g.shape)
+                r = cp.Parameter(nonneg=True)
+                con = cp.norm(F @ x + g, 2) <= r
+                ws.cones.append((F, g, r))
+                ws.cone_cons.append(con)
+                constraints.append(con)
+        objective = cp.Minimize(0.5 * cp.sum_squares(ws.F @ x) + ws.q @ x)
+        ws.problem = cp.Problem(objective, constraints)
+        return ws
+
+    def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
+               time_limit_s: float | None) -> QPSolution:
+        ws.F.value = _factor(problem.P)
+        ws.q.value = problem.q
+        if ws.cons_u is not None:
+            ws.A_u.value = problem.A[ws.rows_u]
+            ws.u.value = problem.u[ws.rows_u]
+        if ws.cons_l is not None:
+            ws.A_l.value = problem.A[ws.rows_l]
+            ws.l.value = problem.l[ws.rows_l]
+        if ws.cons_lb is not None:
+            ws.lb.value = problem.lb[ws.idx_lb]
+        if ws.cons_ub is not None:
+            ws.ub.value = problem.ub[ws.idx_ub]
+        for (F, g, r), cone in zip(ws.cones, problem.cones):
+            F.value, g.value, r.value = cone.F, cone.g, float(cone.r)
+        tol = self.options["tol"]
+        settings = {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol,
+                    "tol_ktratio": tol, "max_iter": self.options["max_iter"],
+                    **self.options["solver_options"]}
+        if time_limit_s is not None:
+            settings["time_limit"] = float(time_limit_s)
+        try:
+            ws.problem.solve(solver=cp.CLARABEL, **settings)
+        except cp.error.SolverError as exc:
+            return QPSolution("numerical_error", None, extras={"exception": repr(exc)})
+        stats = ws.problem.solver_stats
+        raw = ws.problem.status
+        status = _STATUS.get(raw)
+        if status is None:  # user_limit: iteration or time limit
+            text = str(getattr(stats, "extra_stats", "") or "").lower()
+            status = "time_limit" if "time" in text else "max_iter"
+        extras = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
+        iterations = int(stats.num_iters or 0) if stats is not None else 0
+        if status in ("infeasible", "error") or ws.x.value is None:
+            return QPSolution(status if ws.x.value is None or status != "solved" else "error",
+                              None, iterations=iterations, extras=extras)
+        y = np.zeros(problem.m)
+        if ws.cons_u is not None:
+            y[ws.rows_u] += ws.cons_u.dual_value
+        if ws.cons_l is not None:
+            y[ws.rows_l] -= ws.cons_l.dual_value
+        z = None
+        if problem.lb is not None or problem.ub is not None:
+            z = np.zeros(problem.n)
+            if ws.cons_ub is not None:
+                z[ws.idx_ub] += ws.cons_ub.dual_value
+            if ws.cons_lb is not None:
+                z[ws.idx_lb] -= ws.cons_lb.dual_value
+        if ws.cone_cons:
+            extras["cone_duals"] = [float(np.atleast_1d(c.dual_value)[0]) for c in ws.cone_cons]
+        return QPSolution(status, np.array(ws.x.value), y=y, z=z,
+                          objective=float(ws.problem.value), iterations=iterations,
+                          extras=extras)

@@ -1,0 +1,201 @@
+"""The public operator ``correct`` / ``identity`` (SPEC §1-§5)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ppc_opt
+import solvers
+from ppc_opt.closed_form import cosh_profile, solve_closed
+from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+from ppc_opt.correct import Correction, correct, identity
+from ppc_opt.problem import FEAS_TOL, check_constraints
+from ppc_opt.warp import warp_chunk
+
+MODES = ("closed", "qp", "auto")
+BACKENDS = solvers.installed()
+
+
+def policy_chunk(seed: int = 0, T_policy: int = 20) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    chunk = np.empty((T_policy, 7))
+    chunk[:, :3] = np.array([0.008, 0.002, -0.001]) + rng.normal(0.0, 0.001, (T_policy, 3))
+    chunk[:, 3:6] = rng.normal(0.0, 0.02, (T_policy, 3))
+    chunk[:, 6] = np.r_[np.ones(T_policy // 2), np.zeros(T_policy - T_policy // 2)]
+    return chunk
+
+
+def test_public_exports():
+    assert ppc_opt.correct is correct
+    assert ppc_opt.Correction is Correction
+    assert dataclasses.is_dataclass(Correction) and Correction.__dataclass_params__.frozen
+    assert hasattr(Correction, "__slots__")
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("accel", [None, np.zeros(3)])
+def test_static_target_returns_the_input_rows_bit_for_bit(mode, accel):
+    chunk = policy_chunk(1)
+    chunk[0, 0] = -0.0
+    chunk[2, 4] = 5e-324                                     # subnormal
+    tcp = np.array([0.0, 0.0, 0.1])
+    c = correct(chunk, np.zeros(3), accel=accel, mode=mode, tcp=tcp)
+    assert c.mode_used == "identity" and c.alpha == 1.0 and c.k_exec == 10
+    assert c.chunk.tobytes() == chunk[:10].tobytes()
+    assert not np.shares_memory(c.chunk, chunk)
+    assert not c.deltas.any() and c.status == "ok"
+
+
+def test_static_target_with_an_unsafe_input_chunk_is_recorded():
+    chunk = policy_chunk(1)
+    chunk[3, 0] = 0.2                                        # 4 m/s step: violates vmax
+    c = correct(chunk, np.zeros(3), mode="qp")
+    assert c.chunk.tobytes() == chunk[:10].tobytes()
+    assert c.status == "input_violates" and "vmax" in c.fallback_reason
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_holding_still_is_valid_and_the_path_absorbs_v(mode):
+    chunk = policy_chunk(2)
+    chunk[:, :3] = 0.0                                       # |dp| = 0: gripper closing in place
+    v = np.array([0.003, -0.002, 0.001])
+    c = correct(chunk, v, mode=mode)
+    assert c.alpha == 1.0 and c.k_exec == 10
+    expected = np.outer(cosh_profile(10, 1.0), v)            # all of v, not only a perpendicular part
+    np.testing.assert_allclose(c.deltas, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c.chunk[:, :3], expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(c.chunk[:, 3:], chunk[:10, 3:])
+    np.testing.assert_allclose(c.residual, v, rtol=0, atol=0)
+
+
+def test_closed_mode_is_the_closed_form_applied_to_the_chunk():
+    chunk = policy_chunk(3)
+    v = np.array([0.004, 0.003, 0.0])
+    a = np.array([0.0002, 0.0, 0.0001])
+    cfg = PPCConfig()
+    c = correct(chunk, v, accel=a, config=cfg)
+    dp = chunk[:2, :3].mean(axis=0)
+    cf = solve_closed(dp, v, a, cfg)
+    assert c.alpha == cf.alpha and c.k_exec == cf.n and c.mode_used == "closed"
+    np.testing.assert_array_equal(c.deltas, cf.deltas)
+    np.testing.assert_array_equal(c.chunk, warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, 16))
+    np.testing.assert_array_equal(c.dp, dp)
+    assert c.time_s > 0 and c.iterations == 0 and c.solver_status is None
+
+
+def test_dp_argument_overrides_the_chunk_estimate():
+    chunk = policy_chunk(3)
+    v = np.array([0.004, 0.0, 0.0])
+    c = correct(chunk, v, dp=np.array([0.01, 0.0, 0.0]))
+    assert c.alpha == pytest.approx(1.4, rel=1e-12)          # 1 + v.dp / |dp|^2
+
+
+def test_velocity_is_capped_to_vmax_with_its_direction_kept():
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    v = np.array([3.0, 4.0, 0.0])                            # 100 m/s
+    c = correct(chunk, v)
+    capped = np.array([0.03, 0.04, 0.0])                     # |v| = v_max * dt = 0.05 m/step
+    np.testing.assert_allclose(c.residual, capped - (c.alpha - 1.0) * chunk[0, :3], rtol=1e-12)
+    assert c.alpha == pytest.approx(min(1.0 + 0.03 / 0.01, 8.0), rel=1e-12)
+
+
+def test_antagonistic_motion_clamps_alpha_and_reports_it():
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    c = correct(chunk, np.array([-0.004, 0.002, 0.0]))
+    assert c.alpha == 1.0 and c.active_constraints == ("pace_floor",)
+    np.testing.assert_allclose(c.residual, [-0.004, 0.002, 0.0], rtol=0, atol=1e-18)
+
+
+def test_kexec_cap_and_lam_are_passed_through():
+    chunk = policy_chunk(4)
+    v = np.array([0.002, 0.003, 0.0])
+    c = correct(chunk, v, kexec_cap=4, lam=0.5)
+    assert c.k_exec == 4 and c.chunk.shape == (4, 7)
+    cf = solve_closed(chunk[:2, :3].mean(axis=0), v, None, PPCConfig(), lam=0.5, kexec_cap=4)
+    np.testing.assert_array_equal(c.deltas, cf.deltas)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_alpha_filter_is_called_once_and_its_alpha_used(mode):
+    calls = []
+
+    def halve(alpha):
+        calls.append(alpha)
+        return 1.0 + (alpha - 1.0) / 2
+
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    c = correct(chunk, np.array([0.004, 0.002, 0.0]), mode=mode, alpha_filter=halve)
+    assert len(calls) == 1 and calls[0] == pytest.approx(1.4)
+    assert c.alpha == pytest.approx(1.2, rel=1e-12)
+
+
+def test_identity_is_bit_for_bit_and_records_the_reason():
+    chunk = policy_chunk(5)
+    c = identity(chunk, PPCConfig(), kexec_cap=4, reason="grasp")
+    assert c.chunk.tobytes() == chunk[:4].tobytes() and c.k_exec == 4
+    assert c.bypass_reason == "grasp" and c.mode_used == "identity" and c.alpha == 1.0
+
+
+def test_q_is_recorded():
+    q = np.array([0.0, 0.22, -1.23, 0.0, 1.01, 0.0])
+    c = correct(policy_chunk(0), np.array([0.001, 0.0, 0.0]), q=q)
+    np.testing.assert_array_equal(c.q, q)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_solver_failure_falls_back_safely(backend):
+    """A time limit no solver can meet: the projected closed form, with the reason recorded."""
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.03, 0.0, 0.0]
+    v = np.array([0.04, 0.03, 0.0])                          # closed form steps 0.07 m > vmax
+    cfg = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
+    tcp = np.array([0.3, 0.35, 0.1])
+    c = correct(chunk, v, mode="qp", tcp=tcp, config=cfg)
+    assert c.mode_used == "fallback" and c.status == "fallback"
+    assert c.solver_status == "time_limit" and "time_limit" in c.fallback_reason
+    viol = check_constraints(c.chunk[:, :3], tcp, None, cfg, c.enabled_constraints, alpha=c.alpha)
+    assert max(viol.values()) <= FEAS_TOL
+    assert c.enabled_constraints == ("pace_floor", "chunk_budget", "vmax", "workspace")
+
+
+def test_unsatisfiable_constraints_return_the_least_unsafe_chunk():
+    chunk = policy_chunk(0)
+    tcp = np.array([0.55, 0.0, 0.1])                         # 15 cm outside the workspace
+    c = correct(chunk, np.array([0.002, 0.001, 0.0]), mode="qp", tcp=tcp)
+    assert c.status == "unsatisfiable" and "workspace" in c.fallback_reason
+    # Every step heads back toward the box at the vmax limit in x, and vmax still holds.
+    np.testing.assert_allclose(c.chunk[:3, 0], -0.05, rtol=0, atol=1e-12)
+    assert np.abs(c.chunk[:, :3]).max() <= 0.05 + FEAS_TOL
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_joint_velocity_limit_binds(backend):
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    J = np.zeros((3, 6))
+    J[:, :3] = np.eye(3) * 0.3                               # pinv: 1/0.3 rad per m
+    cfg = PPCConfig(backend=backend, qdot_max_radps=(0.5,) * 6, solver_time_limit_s=5.0)
+    c = correct(chunk, np.array([0.004, 0.004, 0.0]), mode="qp", jacobian=J, config=cfg)
+    assert c.status == "ok" and "joint_velocity" in c.active_constraints
+    dq = np.abs(c.chunk[:, :3] / 0.3)
+    assert dq.max() <= 0.5 * 0.05 + 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), mode=st.sampled_from(MODES))
+def test_output_layout_and_finiteness(seed, mode):
+    rng = np.random.default_rng(seed)
+    chunk = policy_chunk(int(seed % 1000), T_policy=int(rng.integers(16, 30)))
+    v = rng.normal(0.0, 0.01, 3)
+    a = rng.normal(0.0, 0.001, 3) if rng.random() < 0.5 else None
+    c = correct(chunk, v, accel=a, mode=mode, tcp=np.array([0.0, 0.0, 0.15]))
+    assert c.chunk.shape == (c.k_exec, 7) and c.deltas.shape == (c.k_exec, 3)
+    assert np.all(np.isfinite(c.chunk)) and 1.0 <= c.alpha <= 8.0 and 2 <= c.k_exec <= 10
+    assert c.residual.shape == (3,) and c.dp.shape == (3,)
