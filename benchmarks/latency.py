@@ -17,6 +17,7 @@ Run::
 
     .venv/bin/python benchmarks/latency.py            # full (a few minutes)
     .venv/bin/python benchmarks/latency.py --quick    # fewer calls
+    .venv/bin/python benchmarks/latency.py --clock cpu  # thread CPU time (shared machine)
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ import gc  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
-from time import perf_counter_ns  # noqa: E402
+from time import perf_counter_ns, thread_time_ns  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -80,24 +81,40 @@ def make_cases(window: int, count: int, seed: int) -> tuple[PPCConfig, list[tupl
     return cfg, cases
 
 
+#: The clock of every measurement: wall time (perf_counter) or this thread's CPU time
+#: (thread_time; excludes time the OS gave to other processes on a shared machine).
+CLOCK = perf_counter_ns
+CLOCK_OVERHEAD_US = 0.0
+
+
+def _clock_overhead_us(clock) -> float:
+    """Median cost of one clock read pair (subtracted from every measurement)."""
+    ts = []
+    for _ in range(20000):
+        t0 = clock()
+        ts.append(clock() - t0)
+    return float(np.median(ts)) * 1e-3
+
+
 def time_calls(fn, cases, repeats: int) -> np.ndarray:
-    """Per-call wall time (us) of ``fn(chunk, v)`` over ``repeats`` passes through ``cases``."""
+    """Per-call time (us) of ``fn(chunk, v)`` over ``repeats`` passes through ``cases``."""
     for chunk, v in cases[:50]:                               # warm-up: caches, workspaces
         fn(chunk, v)
     out = np.empty(repeats * len(cases))
     i = 0
+    clock = CLOCK
     gc.collect()
     gc.disable()
     try:
         for _ in range(repeats):
             for chunk, v in cases:
-                t0 = perf_counter_ns()
+                t0 = clock()
                 fn(chunk, v)
-                out[i] = (perf_counter_ns() - t0) * 1e-3
+                out[i] = (clock() - t0) * 1e-3
                 i += 1
     finally:
         gc.enable()
-    return out
+    return out - CLOCK_OVERHEAD_US
 
 
 def pct(x: np.ndarray) -> tuple[float, float, float]:
@@ -112,7 +129,12 @@ def main() -> None:
     ap.add_argument("--cvxpy-cases", type=int, default=100)
     ap.add_argument("--batch-repeats", type=int, default=30)
     ap.add_argument("--quick", action="store_true", help="fewer calls (a smoke run)")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall: perf_counter; cpu: this thread's CPU time (use on a shared, loaded machine)")
     args = ap.parse_args()
+    global CLOCK, CLOCK_OVERHEAD_US
+    CLOCK = perf_counter_ns if args.clock == "wall" else thread_time_ns
+    CLOCK_OVERHEAD_US = _clock_overhead_us(CLOCK)
     if args.quick:
         args.cases, args.repeats, args.cvxpy_cases, args.batch_repeats = 100, 2, 20, 5
     if threadpool_limits is not None:
@@ -128,7 +150,9 @@ def main() -> None:
     print(f"# ppc_opt latency, one thread: Python {platform.python_version()}, NumPy {np.__version__}, "
           f"{platform.machine()} ({platform.processor() or 'cpu'})")
     print(f"# cases/window {args.cases} x {args.repeats} passes; cvxpy {args.cvxpy_cases}; "
-          f"batch {BATCH} x {args.batch_repeats}")
+          f"batch {BATCH} x {args.batch_repeats}; clock {args.clock} "
+          f"(read overhead {CLOCK_OVERHEAD_US:.2f} us, subtracted); load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     print()
     print("| case | window | p50 us | p90 us | p99 us | target | met |")
     print("|---|---:|---:|---:|---:|---|---|")
@@ -187,9 +211,9 @@ def main() -> None:
         gc.disable()
         try:
             for r in range(args.batch_repeats):
-                t0 = perf_counter_ns()
+                t0 = CLOCK()
                 correct_batch(chunks, vs, config=cfg)
-                per[r] = (perf_counter_ns() - t0) * 1e-3 / BATCH
+                per[r] = ((CLOCK() - t0) * 1e-3 - CLOCK_OVERHEAD_US) / BATCH
         finally:
             gc.enable()
         b = pct(per)

@@ -33,6 +33,7 @@ ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 TCP_FRAME = "tcp"
 JOINT_VEL_MAX_RADPS = np.full(6, 3.14)
 """xArm6 joint velocity limits (rad/s), SPEC §6."""
+JOINT_VEL_MAX_RADPS.setflags(write=False)
 
 
 @dataclass(frozen=True)

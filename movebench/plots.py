@@ -66,9 +66,12 @@ def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str |
     if (bare.key.env, bare.key.seed) != (corrected.key.env, corrected.key.seed):
         raise ValueError(f"bare, corrected: expected the same env and seed, got {bare.key} and {corrected.key}")
     fig = Figure(figsize=(10, 4.8))
-    axes = fig.subplots(1, 2, sharex=True, sharey=True)
-    for ax, r in zip(axes, (bare, corrected)):
-        tcp, obj = _trajectory(r)
+    axes = fig.subplots(1, 2)
+    trajs = [_trajectory(r) for r in (bare, corrected)]
+    xy = np.concatenate([np.concatenate([t[:, :2], o[:, :2]]) for t, o in trajs])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.05 * float(max(hi - lo)) + 1e-3
+    for ax, r, (tcp, obj) in zip(axes, (bare, corrected), trajs):
         ax.plot(obj[:, 0], obj[:, 1], "-", color="tab:orange", lw=2, label="object")
         ax.plot(tcp[:, 0], tcp[:, 1], "-", color="tab:blue", lw=1.5, label="TCP")
         ax.plot(*obj[0, :2], "o", color="tab:orange", ms=7, mfc="white", label="start")
@@ -78,9 +81,11 @@ def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str |
         outcome = "success" if r.success else ("error" if r.error else "failure")
         ax.set_title(f"{r.key.wrapper}: {outcome}, {r.steps} steps")
         ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("y (m)")
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(f"{bare.key.env}, {bare.key.policy}, seed {bare.key.seed}: top-down view")
     fig.tight_layout()

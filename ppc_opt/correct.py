@@ -524,10 +524,22 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
     try:
         prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
                              alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones)
+        if prob.qp.n == 0:
+            # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
+            # the chunk at alpha_ref is still made to meet the constraints.
+            out = warp_chunk(chunk, prob.alpha_ref, n, np.zeros((n, 3)), T)
+            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+            status = "ok"
+            if margins and max(margins.values()) > FEAS_TOL:
+                out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names)
+                status = "projected"
+            deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
+            return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
+                           None, q, ctx)
         sol = solver.solve(prob.qp, time_limit_s=limit)
         iterations += sol.iterations
         solver_status = sol.status
-        if not sol.found:
+        if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
             reason = f"solver {cfg.backend}: {sol.status}"
         else:
             alpha, deltas = prob.decode(sol.x)
@@ -546,7 +558,7 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
                 sol = solver.solve(prob.qp, time_limit_s=limit)
                 iterations += sol.iterations
                 solver_status = sol.status
-                if not sol.found:
+                if sol.status != "solved" or sol.x is None:
                     reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
                 else:
                     _, deltas = prob.decode(sol.x)

@@ -49,7 +49,7 @@ import numpy as np
 
 from ppc_opt.closed_form import DP_EPS_M
 from ppc_opt.config import PPCConfig
-from ppc_opt.warp import warp_xyz
+from ppc_opt.warp import warp_xyz_with_slope
 from solvers.problem import QPProblem, SecondOrderCone
 
 #: A chunk satisfies a constraint when it violates it by at most this much
@@ -130,6 +130,18 @@ def _rows(n: int, names: tuple[str, ...], n_joints: int) -> _Rows:
     A.flags.writeable = False
     return _Rows(A=A, labels=tuple(labels), vmax=sl["vmax"], workspace=sl["workspace"],
                  joint=sl["joint_velocity"])
+
+
+@lru_cache(maxsize=512)
+def _bounds(nv: int, floor: bool, budget: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only simple-bound templates: ``s >= 0`` when ``floor``; ``ub[0]`` is set per call."""
+    lb = np.full(nv, -np.inf)
+    ub = np.full(nv, np.inf)
+    if floor:
+        lb[0] = 0.0
+    lb.flags.writeable = False
+    ub.flags.writeable = False
+    return lb, ub
 
 
 @dataclass(frozen=True)
@@ -271,16 +283,21 @@ def build_problem(
     q[1:] *= -1.0
 
     nj = 0 if jacobian_pinv is None else jacobian_pinv.shape[0]
-    rows = _rows(n, tuple(c for c in ("vmax", "workspace", "joint_velocity") if c in constraints), nj)
+    rows = _rows(n, tuple(constraints), nj)
     A = rows.A.copy()
     m = A.shape[0]
     l = np.empty(m)
     u = np.empty(m)
     cones: list[SecondOrderCone] = []
     if m:
-        base = warp_xyz(chunk_xyz, alpha_ref, n)                       # (n, 3)
-        shift = base - s_ref * e if s_ref else base                     # u_k = shift_k + s e + d_k
-        e_rows = st.ones_n * e                                          # (n, 3)
+        # u_k = base_k(alpha_ref) + (alpha - alpha_ref) slope_k + d_k, alpha - alpha_ref = (s - s_ref)/|dp|
+        base, slope = warp_xyz_with_slope(chunk_xyz, alpha_ref, n)     # (n, 3) each
+        if pace_on:
+            e_rows = slope * (1.0 / dpn)                                # d u_k / d s
+            shift = base - s_ref * e_rows if s_ref else base            # u_k = shift_k + s e_rows_k + d_k
+        else:
+            e_rows = slope * 0.0
+            shift = base
         if rows.vmax.stop > rows.vmax.start:
             r = cfg.v_max_mps * cfg.dt_s
             sv = rows.vmax
@@ -294,7 +311,7 @@ def build_problem(
                          for k in range(n)]
         if rows.workspace.stop > rows.workspace.start:
             sw = rows.workspace
-            A[sw, 0] = (st.c[:, None] * e).reshape(-1)
+            A[sw, 0] = np.cumsum(e_rows, axis=0).reshape(-1)
             way = np.cumsum(shift, axis=0)
             way += tcp                                                  # waypoints at s = 0, d = 0
             l[sw] = (np.asarray(cfg.workspace_lo_m) - way).reshape(-1)
@@ -303,19 +320,19 @@ def build_problem(
             Jp = jacobian_pinv
             sj = rows.joint
             lim = np.asarray(cfg.qdot_max_radps, dtype=float) * cfg.dt_s
-            A[sj, 0] = np.tile(Jp @ e, n)
+            A[sj, 0] = (e_rows @ Jp.T).reshape(-1)
             A[sj, 1:] = np.kron(np.eye(n), Jp)
             sh = shift @ Jp.T                                           # (n, nj)
             l[sj] = (-lim - sh).reshape(-1)
             u[sj] = (lim - sh).reshape(-1)
 
     lb = ub = None
-    if alpha_free and ("pace_floor" in constraints or "chunk_budget" in constraints):
-        lb = np.full(nv, -np.inf)
-        ub = np.full(nv, np.inf)
-        if "pace_floor" in constraints:
-            lb[0] = 0.0
-        if "chunk_budget" in constraints:
+    floor = "pace_floor" in constraints
+    budget = "chunk_budget" in constraints
+    if alpha_free and (floor or budget):
+        lb, ub = _bounds(nv, floor, budget)
+        if budget:
+            ub = ub.copy()
             ub[0] = (cfg.T / cfg.K - 1.0) * dpn
 
     delta_free = cfg.use_delta

@@ -69,6 +69,28 @@ def warp_xyz(xyz: np.ndarray, alpha: float, n: int) -> np.ndarray:
     return C[1:] - C[:-1]
 
 
+def warp_xyz_with_slope(xyz: np.ndarray, alpha: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`warp_xyz` and its derivative with respect to alpha.
+
+    ``d/dalpha [C(alpha(k+1)) - C(alpha k)] = (k+1) xyz[row(alpha(k+1))] - k xyz[row(alpha k)]``
+    (the rate of the row each end falls in; right derivative at a row boundary). For a
+    constant chunk it is ``dp`` for every step.
+
+    Returns
+    -------
+    base : (n, 3) array (m/step)
+    slope : (n, 3) array (m/step per unit alpha)
+    """
+    T = xyz.shape[0]
+    row, frac_m1 = _rows_and_fractions(alpha, n, T)
+    X = xyz.take(row, axis=0)                                   # rate at each end, (n+1, 3)
+    C = _accumulate(xyz, axis=0).take(row, axis=0)
+    C += frac_m1[:, None] * X
+    X *= _STEPS[: n + 1, None] if n < _STEPS.size else np.arange(n + 1, dtype=float)[:, None]
+    base = xyz[:n].copy() if (alpha == 1.0 and n <= T) else C[1:] - C[:-1]
+    return base, X[1:] - X[:-1]
+
+
 def warp_chunk(chunk: np.ndarray, alpha: float, n: int, deltas: np.ndarray, T: int) -> np.ndarray:
     """Apply pace ``alpha`` and path offsets ``deltas`` to a chunk (SPEC §3).
 

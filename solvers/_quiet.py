@@ -9,15 +9,29 @@ workspace *builds* (rare, milliseconds), never around per-solve calls.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import os
 import sys
 from collections.abc import Iterator
+
+try:  # C's own stdout buffer must be flushed while fd 1 still points at /dev/null
+    _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    _LIBC.fflush.argtypes = [ctypes.c_void_p]
+except (OSError, AttributeError):
+    _LIBC = None
+
+
+def _flush_c() -> None:
+    if _LIBC is not None:
+        _LIBC.fflush(None)
 
 
 @contextlib.contextmanager
 def c_stdout_silenced() -> Iterator[None]:
     try:
         sys.stdout.flush()
+        _flush_c()
         saved = os.dup(1)
     except (AttributeError, OSError, ValueError):  # no real fd 1 (e.g. some notebooks)
         yield
@@ -28,6 +42,7 @@ def c_stdout_silenced() -> Iterator[None]:
         yield
     finally:
         try:
+            _flush_c()  # text the C code queued (stdout is block-buffered in a pipe)
             sys.stdout.flush()
         finally:
             os.dup2(saved, 1)

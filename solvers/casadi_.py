@@ -28,10 +28,13 @@ from solvers.problem import QPProblem, QPSolution
 from solvers.sparsity import Pattern
 
 #: Plugin options that keep each plugin silent on the hot path.
+#: Tolerances follow the native backends (same reasons: data in metres per step).
 QUIET_OPTIONS: dict[str, dict[str, Any]] = {
-    "daqp": {},
+    "daqp": {"daqp": {"primal_tol": 1e-9}},
     "qpoases": {"printLevel": "none"},
-    "osqp": {"osqp": {"verbose": False, "polishing": False}},
+    # OSQP's polishing prints to C stdout when no constraint is active (see osqp_).
+    "osqp": {"osqp": {"verbose": False, "polishing": False, "eps_abs": 1e-9,
+                      "eps_rel": 1e-9, "max_iter": 20000}},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "highs": {"highs": {"output_flag": False}},
     "piqp": {"piqp": {"verbose": False}},
@@ -109,10 +112,12 @@ class CasADiBackend(Backend):
         plugin = self.options["plugin"]
         opts = {**QUIET_OPTIONS.get(plugin, {}), **self.options["plugin_options"],
                 "error_on_fail": False}
+        # qpOASES prints its licence banner from C when its memory is created
+        # (inside buffer()), whatever printLevel says: silence the build only.
         with c_stdout_silenced():
             ws.solver = ca.conic("ppc_qp", plugin,
                                  {"h": _sparsity(ws.P_pat), "a": _sparsity(ws.A_pat)}, opts)
-        ws.buf, ws.eval = ws.solver.buffer()
+            ws.buf, ws.eval = ws.solver.buffer()
         ws.inputs = {}
         for i, name in enumerate(ws.solver.name_in()):
             arr = np.zeros(ws.solver.nnz_in(i))

@@ -37,7 +37,7 @@ _STATUS = {
 
 
 class _Workspace:
-    __slots__ = ("problem", "x", "F", "q", "rows_u", "rows_l", "A_u", "A_l", "u", "l",
+    __slots__ = ("problem", "x", "F", "q", "rows", "sel_u", "sel_l", "A", "u", "l",
                  "idx_lb", "idx_ub", "lb", "ub", "cons_u", "cons_l", "cons_lb", "cons_ub",
                  "cones", "cone_cons", "dropped")
 
@@ -57,14 +57,16 @@ class CVXPYBackend(Backend):
         Impose ``problem.cones`` exactly (True, default) or use the linear rows.
     tol : float
         Clarabel's ``tol_gap_abs``, ``tol_gap_rel``, ``tol_feas`` and
-        ``tol_ktratio`` (1e-10: far below every QP backend's tolerance).
+        ``tol_ktratio``. 1e-12: an objective-gap tolerance ``g`` leaves an error
+        of order ``sqrt(g / lambda_min(P))`` in ``x``, and PPC objectives are
+        ~1e-5 (mm-scale residuals), so 1e-10 left 1e-8 relative error in x.
     max_iter : int
     solver_options : dict
         Further Clarabel settings, passed through ``Problem.solve``.
     """
 
     name = "cvxpy"
-    defaults = {"use_cones": True, "tol": 1e-10, "max_iter": 200, "solver_options": {}}
+    defaults = {"use_cones": True, "tol": 1e-12, "max_iter": 200, "solver_options": {}}
 
     def _dropped(self, problem: QPProblem) -> np.ndarray:
         dropped = np.zeros(problem.m, dtype=bool)
@@ -90,19 +92,26 @@ class CVXPYBackend(Backend):
         ws.F = cp.Parameter((n, n))
         ws.q = cp.Parameter(n)
         constraints = []
-        ws.rows_u = np.flatnonzero(keep & np.isfinite(problem.u))
-        ws.rows_l = np.flatnonzero(keep & np.isfinite(problem.l))
+        # One auxiliary v = A x (rows kept) so that A appears once as a parameter;
+        # then v is bounded on its finite sides. Canonicalising A twice (as
+        # A x <= u and A x >= l) was 4x slower and less accurate here.
+        ws.rows = np.flatnonzero(keep)
+        fin_u = np.isfinite(problem.u[ws.rows])
+        fin_l = np.isfinite(problem.l[ws.rows])
+        ws.sel_u, ws.sel_l = np.flatnonzero(fin_u), np.flatnonzero(fin_l)
         ws.cons_u = ws.cons_l = ws.cons_lb = ws.cons_ub = None
-        if ws.rows_u.size:
-            ws.A_u = cp.Parameter((ws.rows_u.size, n))
-            ws.u = cp.Parameter(ws.rows_u.size)
-            ws.cons_u = ws.A_u @ x <= ws.u
-            constraints.append(ws.cons_u)
-        if ws.rows_l.size:
-            ws.A_l = cp.Parameter((ws.rows_l.size, n))
-            ws.l = cp.Parameter(ws.rows_l.size)
-            ws.cons_l = ws.A_l @ x >= ws.l
-            constraints.append(ws.cons_l)
+        if ws.rows.size and (ws.sel_u.size or ws.sel_l.size):
+            ws.A = cp.Parameter((ws.rows.size, n))
+            v = cp.Variable(ws.rows.size)
+            constraints.append(v == ws.A @ x)
+            if ws.sel_u.size:
+                ws.u = cp.Parameter(ws.sel_u.size)
+                ws.cons_u = v[ws.sel_u] <= ws.u
+                constraints.append(ws.cons_u)
+            if ws.sel_l.size:
+                ws.l = cp.Parameter(ws.sel_l.size)
+                ws.cons_l = v[ws.sel_l] >= ws.l
+                constraints.append(ws.cons_l)
         ws.idx_lb = (np.zeros(0, dtype=int) if problem.lb is None
                      else np.flatnonzero(np.isfinite(problem.lb)))
         ws.idx_ub = (np.zeros(0, dtype=int) if problem.ub is None
@@ -134,12 +143,13 @@ class CVXPYBackend(Backend):
                time_limit_s: float | None) -> QPSolution:
         ws.F.value = _factor(problem.P)
         ws.q.value = problem.q
-        if ws.cons_u is not None:
-            ws.A_u.value = problem.A[ws.rows_u]
-            ws.u.value = problem.u[ws.rows_u]
-        if ws.cons_l is not None:
-            ws.A_l.value = problem.A[ws.rows_l]
-            ws.l.value = problem.l[ws.rows_l]
+        if ws.cons_u is not None or ws.cons_l is not None:
+            ws.A.value = problem.A[ws.rows]
+            rows_u, rows_l = ws.rows[ws.sel_u], ws.rows[ws.sel_l]
+            if ws.cons_u is not None:
+                ws.u.value = problem.u[rows_u]
+            if ws.cons_l is not None:
+                ws.l.value = problem.l[rows_l]
         if ws.cons_lb is not None:
             ws.lb.value = problem.lb[ws.idx_lb]
         if ws.cons_ub is not None:
@@ -169,9 +179,9 @@ class CVXPYBackend(Backend):
                               None, iterations=iterations, extras=extras)
         y = np.zeros(problem.m)
         if ws.cons_u is not None:
-            y[ws.rows_u] += ws.cons_u.dual_value
+            y[ws.rows[ws.sel_u]] += ws.cons_u.dual_value
         if ws.cons_l is not None:
-            y[ws.rows_l] -= ws.cons_l.dual_value
+            y[ws.rows[ws.sel_l]] -= ws.cons_l.dual_value
         z = None
         if problem.lb is not None or problem.ub is not None:
             z = np.zeros(problem.n)

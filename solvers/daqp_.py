@@ -14,6 +14,7 @@ solve (see :mod:`solvers.base`); it stops by ``iter_limit`` otherwise.
 """
 from __future__ import annotations
 
+from math import isfinite
 from typing import Any
 
 import daqp
@@ -54,7 +55,10 @@ class DAQPBackend(Backend):
     Options
     -------
     primal_tol : float
-        Constraint violation accepted at the solution (DAQP default 1e-6).
+        Constraint violation accepted at the solution (absolute). DAQP's default
+        1e-6 is loose for data in metres per step (1e-3..1e-2): on one of 200
+        window-16 PPC problems it accepted a 2.4e-7 violation and an x 7.7e-5
+        (relative) away from the optimum; 1e-9 costs no extra iteration.
     dual_tol : float
         Dual feasibility tolerance (DAQP default 1e-12).
     iter_limit : int
@@ -69,7 +73,7 @@ class DAQPBackend(Backend):
 
     name = "daqp"
     defaults = {
-        "primal_tol": 1e-6,
+        "primal_tol": 1e-9,
         "dual_tol": 1e-12,
         "iter_limit": 1000,
         "reuse_active_set": True,
@@ -172,8 +176,11 @@ class DAQPBackend(Backend):
         model.update(f=ws.f, **update)
         x, fval, flag, info = model.solve()
         restarted = False
-        if flag in (-2, -6) and (warm or self.options["reuse_active_set"]):
-            # A stale warm active set can be degenerate: retry once from scratch.
+        if (warm or self.options["reuse_active_set"]) and (
+                flag in (-2, -6) or not isfinite(float(x @ x))):
+            # A stale warm active set can be degenerate for the new data: DAQP then
+            # cycles, rejects it, or (measured: 14 of 90 random problems) returns
+            # NaN with exit flag 1. Retry once from scratch.
             model.update(sense=np.zeros_like(ws.zeros_sense))
             x, fval, flag, info = model.solve()
             restarted = True

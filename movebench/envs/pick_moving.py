@@ -137,7 +137,7 @@ class MoveBenchPickEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[0.45, 0.55, 0.55], target=[-0.15, 0.0, 0.05])
+        pose = sapien_utils.look_at(eye=[0.30, 0.42, 0.38], target=[-0.12, 0.0, 0.04])
         return CameraConfig("render_camera", pose, 512, 512, 1.0, 0.01, 10)
 
     # ------------------------------------------------------------------- scene

@@ -40,24 +40,24 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.utils import common, sapien_utils
 from mani_skill.utils.structs import Actor, Link, Pose
 
+from movebench.kinematics import ARM_JOINTS, JOINT_VEL_MAX_RADPS
+from movebench.kinematics import TCP_FRAME as TCP_LINK
 from movebench.robot.controllers import AxisAngleEEPoseControllerConfig
 from movebench.robot.paths import URDF_PATH
 
 XARM6_UID = "movebench_xarm6"
-ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
-TCP_LINK = "tcp"
 FINGER_MAX_M = 0.043
 """Travel of one finger (m): the pad's inner face is 0..43 mm from the tool axis."""
 GRIPPER_MAX_WIDTH_M = 2 * FINGER_MAX_M
 """Full opening between the pads (m), 86 mm as the xArm gripper."""
-JOINT_VEL_MAX_RADPS = np.full(6, 3.14)
-"""xArm6 joint velocity limits (rad/s), SPEC §6."""
 TCP_SPEED_MAX_MPS = 1.0
 """xArm6 TCP speed limit (m/s), SPEC §6."""
 REST_ARM_QPOS = np.array([0.0, 0.22, -1.23, 0.0, 1.01, 0.0])
 REST_QPOS = np.concatenate([REST_ARM_QPOS, [FINGER_MAX_M, FINGER_MAX_M]])
 """Rest keyframe (rad, rad, ..., m, m): arm joints 1-6 then both fingers open."""
+REST_ARM_QPOS.setflags(write=False)
+REST_QPOS.setflags(write=False)
 
 
 @register_agent()

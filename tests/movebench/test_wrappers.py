@@ -244,12 +244,12 @@ def test_ppc_nu_gate_bypasses_a_teleport():
     tr = w.diagnostics()["ppc_trace"]
     assert [r["ready_tick"] for r in w.diagnostics()["resets"]] == [0, 10, 20]
     assert [t["nu"] for t in tr] == [False, True, False]
-    assert tr[1]["gate_reason"] == "nu_teleport" and tr[1]["alpha"] == 1.0 and tr[1]["v_norm"] == pytest.approx(0.1)
+    assert tr[1]["gate_reason"] == "nu_teleport" and tr[1]["alpha"] == 1.0 and tr[1]["v_norm"] == pytest.approx(0.05)  # the oracle caps the 10 cm jump
 
 
 def test_ppc_joint_velocity_constraint_uses_the_pinocchio_jacobian():
     kin = XArm6Kinematics()
-    q0 = np.asarray(REST_QPOS, dtype=float)
+    q0 = np.asarray(REST_QPOS, dtype=float)[:6]  # arm joints (REST_QPOS also holds the fingers)
     tcp0, _ = kin.fk_tcp(q0)
     calls = []
 

@@ -159,7 +159,8 @@ def test_solver_failure_falls_back_safely(backend):
     tcp = np.array([0.3, 0.35, 0.1])
     c = correct(chunk, v, mode="qp", tcp=tcp, config=cfg)
     assert c.mode_used == "fallback" and c.status == "fallback"
-    assert c.solver_status == "time_limit" and "time_limit" in c.fallback_reason
+    # Backends report an exhausted budget their own way (Clarabel under CVXPY: max_iter).
+    assert c.solver_status in ("time_limit", "max_iter") and c.solver_status in c.fallback_reason
     viol = check_constraints(c.chunk[:, :3], tcp, None, cfg, c.enabled_constraints, alpha=c.alpha)
     assert max(viol.values()) <= FEAS_TOL
     assert c.enabled_constraints == ("pace_floor", "chunk_budget", "vmax", "workspace")
@@ -199,3 +200,25 @@ def test_output_layout_and_finiteness(seed, mode):
     assert c.chunk.shape == (c.k_exec, 7) and c.deltas.shape == (c.k_exec, 3)
     assert np.all(np.isfinite(c.chunk)) and 1.0 <= c.alpha <= 8.0 and 2 <= c.k_exec <= 10
     assert c.residual.shape == (3,) and c.dp.shape == (3,)
+
+
+@pytest.mark.parametrize("variant", [dict(use_alpha=False), dict(use_delta=False),
+                                     dict(use_alpha=False, use_delta=False)])
+@pytest.mark.parametrize("mode", MODES)
+def test_channel_ablations_hold_in_every_mode(variant, mode):
+    """use_alpha=False fixes alpha = 1; use_delta=False sets d = 0 (closed form and QP alike)."""
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    v = np.array([0.004, 0.003, 0.0])
+    cfg = PPCConfig(**variant)
+    c = correct(chunk, v, mode=mode, config=cfg)
+    assert c.status == "ok"
+    if not cfg.use_alpha:
+        assert c.alpha == 1.0
+    else:
+        assert c.alpha == pytest.approx(1.4, rel=1e-9)
+    if not cfg.use_delta:
+        np.testing.assert_allclose(c.deltas, 0.0, atol=1e-15)
+    else:
+        expected = np.outer(cosh_profile(c.k_exec, 1.0), v)   # alpha fixed at 1: all of v to the path
+        np.testing.assert_allclose(c.deltas, expected, rtol=1e-7, atol=1e-12)
