@@ -117,8 +117,9 @@ def time_calls(fn, cases, repeats: int) -> np.ndarray:
     return out - CLOCK_OVERHEAD_US
 
 
-def pct(x: np.ndarray) -> tuple[float, float, float]:
-    return tuple(float(v) for v in np.percentile(x, [50, 90, 99]))
+def pct(x: np.ndarray) -> tuple[float, float, float, float]:
+    """(p1, p50, p90, p99). p1 approximates the uncontended cost on a shared machine."""
+    return tuple(float(v) for v in np.percentile(x, [1, 50, 90, 99]))
 
 
 def main() -> None:
@@ -154,24 +155,24 @@ def main() -> None:
           f"(read overhead {CLOCK_OVERHEAD_US:.2f} us, subtracted); load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     print()
-    print("| case | window | p50 us | p90 us | p99 us | target | met |")
-    print("|---|---:|---:|---:|---:|---|---|")
+    print("| case | window | p1 us | p50 us | p90 us | p99 us | target | met |")
+    print("|---|---:|---:|---:|---:|---:|---|---|")
 
     for window in args.windows:
         cfg, cases = make_cases(window, args.cases, seed=window)
         rows = []
         closed = time_calls(lambda c, v: correct(c, v, config=cfg), cases, args.repeats)
-        c50, c90, c99 = pct(closed)
+        _, c50, c90, c99 = pct(closed)
         ok = c50 <= TARGET_CLOSED_P50_US and c99 <= TARGET_CLOSED_P99_US
-        rows.append(("closed", (c50, c90, c99), f"p50 <= {TARGET_CLOSED_P50_US:g}, p99 <= {TARGET_CLOSED_P99_US:g}",
+        rows.append(("closed", pct(closed), f"p50 <= {TARGET_CLOSED_P50_US:g}, p99 <= {TARGET_CLOSED_P99_US:g}",
                      ok))
 
         def auto(c, v):
             r = correct(c, v, mode="auto", config=cfg)
             assert r.mode_used == "closed", r.mode_used
         a = pct(time_calls(auto, cases, args.repeats))
-        rows.append(("auto (none active)", a, f"p50 <= {TARGET_AUTO_RATIO:g} x closed ({a[0] / c50:.2f}x)",
-                     a[0] <= TARGET_AUTO_RATIO * c50))
+        rows.append(("auto (none active)", a, f"p50 <= {TARGET_AUTO_RATIO:g} x closed ({a[1] / c50:.2f}x)",
+                     a[1] <= TARGET_AUTO_RATIO * c50))
 
         for backend in backends:
             bcfg = PPCConfig(**{**cfg.__dict__, "backend": backend})
@@ -186,7 +187,7 @@ def main() -> None:
                 if window <= TARGET_QP_MAX_WINDOW:
                     rows.append((f"qp/{backend} (default)", t,
                                  f"p50 <= {TARGET_QP_P50_US:g}, p99 <= {TARGET_QP_P99_US:g}",
-                                 t[0] <= TARGET_QP_P50_US and t[2] <= TARGET_QP_P99_US))
+                                 t[1] <= TARGET_QP_P50_US and t[3] <= TARGET_QP_P99_US))
                 else:
                     rows.append((f"qp/{backend} (default)", t, f"(target is for window <= {TARGET_QP_MAX_WINDOW})",
                                  None))
@@ -218,12 +219,13 @@ def main() -> None:
             gc.enable()
         b = pct(per)
         rows.append((f"batch closed (B={BATCH}, per chunk)", b,
-                     f">= {TARGET_BATCH_SPEEDUP:g}x cheaper than closed ({c50 / b[0]:.1f}x)",
-                     c50 / b[0] >= TARGET_BATCH_SPEEDUP))
+                     f">= {TARGET_BATCH_SPEEDUP:g}x cheaper than closed ({c50 / b[1]:.1f}x)",
+                     c50 / b[1] >= TARGET_BATCH_SPEEDUP))
 
-        for name, (p50, p90, p99), target, ok in rows:
+        for name, (p1, p50, p90, p99), target, ok in rows:
             met = "-" if ok is None else ("met" if ok else "NOT met")
-            print(f"| {name} | {window} | {p50:.1f} | {p90:.1f} | {p99:.1f} | {target} | {met} |", flush=True)
+            print(f"| {name} | {window} | {p1:.1f} | {p50:.1f} | {p90:.1f} | {p99:.1f} | {target} | {met} |",
+                  flush=True)
 
 
 if __name__ == "__main__":

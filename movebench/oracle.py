@@ -114,7 +114,7 @@ class Oracle:
         tcp = e.agent.tcp_pose
         p_tcp = tcp.p[0].cpu().numpy().astype(float)
         r_tcp = tcp.to_transformation_matrix()[0, :3, :3].cpu().numpy().astype(float)
-        grasped = bool(e.agent.is_grasping(e.obj)[0])
+        grasped = bool(e.object_grasped()[0])
         return p_obj, q_obj, v_obj, p_tcp, r_tcp, grasped
 
     def _set_phase(self, phase: str) -> None:

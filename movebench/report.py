@@ -18,7 +18,8 @@ Tables
 4. **nu_t activation** per env: share of chunk resets where the sim-consistency gate
    fired.
 5. **Wrapper overhead** per chunk reset (mean / median / P90 / P99 / max, ms) next to
-   the env step time.
+   the env step time and the policy's own wall time per call (not the simulated
+   latency).
 6. **Policy calls** per episode.
 7. **Constraint violations** per method: executed chunks violating reachability,
    joint velocity, workspace, V_max (the closed form's counts beside qp/auto's).
@@ -189,14 +190,17 @@ def _by_method(records: Sequence[EpisodeRecord]) -> dict[tuple[str, str], list[E
 
 
 def overhead_table(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """Table 5: wrapper overhead per chunk reset and env step time, ms, per method."""
+    """Table 5: wrapper overhead per chunk reset, env step time and policy call time, ms, per method."""
     out = []
     g = _by_method(records)
     for m in _method_order(g):
         over = [1e3 * x for r in g[m] for x in (r.wrapper.get("overhead_s") or []) if x is not None]
         step = [1e3 * x for r in g[m] for x in r.env_step_s if x is not None]
+        pol = [1e3 * x["policy_s"] for r in g[m] for x in (r.wrapper.get("resets") or [])
+               if x.get("policy_s") is not None]
         out.append({"policy": m[0], "wrapper": m[1], "label": _label(m),
-                    "overhead_ms": latency_summary(over), "env_step_ms": latency_summary(step)})
+                    "overhead_ms": latency_summary(over), "env_step_ms": latency_summary(step),
+                    "policy_call_ms": latency_summary(pol)})
     return {"rows": out}
 
 
@@ -321,11 +325,11 @@ def render_markdown(report: dict[str, Any]) -> str:
     parts += ["## Wrapper overhead per chunk reset and env step time (ms)", ""]
     rows = []
     for r in report["overhead"]["rows"]:
-        o, e = r["overhead_ms"], r["env_step_ms"]
+        o, e, p = r["overhead_ms"], r["env_step_ms"], r["policy_call_ms"]
         rows.append([r["label"], str(o["n"]), _fmt_ms(o["mean"]), _fmt_ms(o["median"]), _fmt_ms(o["p90"]),
-                     _fmt_ms(o["p99"]), _fmt_ms(o["max"]), _fmt_ms(e["mean"]), _fmt_ms(e["p99"])])
-    parts += [_md_table(["Method", "Resets", "Mean", "Median", "P90", "P99", "Max", "Env step mean", "Env step P99"],
-                        rows), ""]
+                     _fmt_ms(o["p99"]), _fmt_ms(o["max"]), _fmt_ms(e["mean"]), _fmt_ms(e["p99"]), _fmt_ms(p["mean"])])
+    parts += [_md_table(["Method", "Resets", "Mean", "Median", "P90", "P99", "Max", "Env step mean", "Env step P99",
+                         "Policy call mean"], rows), ""]
 
     parts += ["## Policy calls per episode", ""]
     rows = [[r["label"], str(r["episodes"]), f"{r['mean_calls']:.1f}", f"{r['mean_steps']:.1f}"]

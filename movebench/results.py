@@ -239,6 +239,104 @@ class EpisodeRecord:
                    wrapper=dict(d.get("wrapper") or {}), extra=dict(d.get("extra") or {}))
 
 
+def run_config(*, policy: dict[str, Any], wrapper: dict[str, Any], env: dict[str, Any] | None = None,
+               extra: dict[str, Any] | None = None, repo_dir: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The run configuration recorded in the header (and compared on resume).
+
+    Parameters
+    ----------
+    policy : dict
+        Policy identity and parameters (name, checkpoint path and its SHA-256, chunk size).
+    wrapper : dict
+        ``wrapper.config()``: wrapper parameters, latency, and for PPC its config and
+        velocity source.
+    env : dict, optional
+        Env options that change outcomes (control mode, max steps, sim frequency).
+    extra : dict, optional
+        Anything else that changes outcomes.
+    """
+    return json_safe({"policy": policy, "wrapper": wrapper, "env": env or {}, "extra": extra or {},
+                      "code": code_version(repo_dir)})
+
+
+class EpisodeRecorder:
+    """Collects one episode's per-step data into an :class:`EpisodeRecord` (runner glue).
+
+    Per step: :meth:`step` with the snapshot the wrapper saw, the executed action and
+    the env step's wall time. Per executed chunk: :meth:`chunk_checked` with the
+    violation flags of the runner's Pinocchio / limit checks. At the end:
+    :meth:`finish` (or :meth:`fail` when the episode raised).
+
+    Parameters
+    ----------
+    key : EpisodeKey
+    keep_trajectory : bool
+        Store TCP and object positions per step in ``extra["trajectory"]`` (for
+        :func:`movebench.plots.plot_trajectories`; ~10 kB per episode).
+    grasp_radius_m : float
+        ``extra["target_speed_mps"]`` is the mean planar speed the simulator reports
+        for the object up to the first tick the TCP comes this close (afterwards the
+        object may move with the hand).
+    """
+
+    def __init__(self, key: EpisodeKey, *, keep_trajectory: bool = False, grasp_radius_m: float = 0.03) -> None:
+        self.key = key
+        self.keep_trajectory = keep_trajectory
+        self.grasp_radius_m = float(grasp_radius_m)
+        self.steps = 0
+        self.min_dist = math.inf
+        self.env_step_s: list[float] = []
+        self.violations = {k: 0 for k in VIOLATION_KINDS}
+        self.chunks_checked = 0
+        self._speeds: list[float] = []
+        self._reached = False
+        self._tcp: list[list[float]] = []
+        self._obj: list[list[float]] = []
+
+    def step(self, obs: Any, action: np.ndarray, env_step_s: float) -> None:
+        """Record one env step: ``obs`` is the :class:`~movebench.policies.Snapshot` acted on."""
+        d = float(np.linalg.norm(obs.tcp_pos_m - obs.obj_pos_m))
+        self.min_dist = min(self.min_dist, d)
+        if d < self.grasp_radius_m:
+            self._reached = True
+        if not self._reached:
+            self._speeds.append(float(np.linalg.norm(obs.obj_vel_reported_mps[:2])))
+        self.env_step_s.append(float(env_step_s))
+        if self.keep_trajectory:
+            self._tcp.append(obs.tcp_pos_m.tolist())
+            self._obj.append(obs.obj_pos_m.tolist())
+        self.steps += 1
+
+    def chunk_checked(self, violated: dict[str, bool]) -> None:
+        """Count one executed chunk and the limits it violated (keys of :data:`VIOLATION_KINDS`)."""
+        unknown = set(violated) - set(VIOLATION_KINDS)
+        if unknown:
+            raise ValueError(f"violated: unknown kinds {sorted(unknown)}, expected keys of {VIOLATION_KINDS}")
+        self.chunks_checked += 1
+        for k, v in violated.items():
+            self.violations[k] += int(bool(v))
+
+    def _common(self, wrapper: Any) -> dict[str, Any]:
+        extra: dict[str, Any] = {"target_speed_mps": float(np.mean(self._speeds)) if self._speeds else 0.0}
+        if self.keep_trajectory:
+            extra["trajectory"] = {"tcp": self._tcp, "obj": self._obj}
+        return {"steps": self.steps, "policy_calls": 0 if wrapper is None else wrapper.policy_calls,
+                "min_tcp_obj_dist_m": self.min_dist if self.steps else None, "violations": dict(self.violations),
+                "chunks_checked": self.chunks_checked, "env_step_s": list(self.env_step_s),
+                "wrapper": {} if wrapper is None else wrapper.diagnostics(), "extra": extra}
+
+    def finish(self, success: bool, wrapper: Any, **extra: Any) -> EpisodeRecord:
+        """The record of a finished episode (``extra`` merges into ``record.extra``)."""
+        c = self._common(wrapper)
+        c["extra"].update(extra)
+        return EpisodeRecord(key=self.key, success=bool(success), **c)
+
+    def fail(self, exc: BaseException | str, wrapper: Any = None) -> EpisodeRecord:
+        """The record of an episode that raised ``exc`` after :attr:`steps` steps (a failure)."""
+        c = self._common(wrapper)
+        return EpisodeRecord.failed(self.key, exc, **c)
+
+
 def _header(config: dict) -> dict[str, Any]:
     return {"kind": KIND, "format": FORMAT_VERSION, "config": json_safe(config), "config_hash": config_hash(config),
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}

@@ -21,6 +21,12 @@ and the reduced cost is a 1-D convex quadratic in ``t`` with minimiser::
 
 ``g1`` is the paper's Fibonacci / cosh profile (App. A.5, A.7); ``g2`` and ``kappa`` are
 the second-order coefficients that the paper's printed formulas (App. A.8) get wrong.
+
+Inference latency (our extension, docs/derivation.md): a chunk that starts executing
+``L`` steps after the observation it was planned from sees the target ``L`` steps
+further on, ``w_j = (j+L) v + (j+L)^2 a/2``. The same algebra with ``G 1 = g0`` and
+``mu = (1' M c)/(c' M c)`` gives ``t* = ((1 + L mu) dp.v + (kappa + 2L + L^2 mu) dp.a/2)
+/ |dp|^2`` and ``d_k = g1[k] (v - t dp) + L g0[k] v + (g2 + 2L g1 + L^2 g0)[k] a/2``.
 Because the reduced cost is a convex quadratic in ``t``, clamping ``t`` to its interval
 and then taking ``d`` for that ``t`` is the exact optimum of the bound-constrained
 problem as well (SPEC §2 "Clamping").
@@ -133,6 +139,10 @@ class WindowCoefficients:
         Response of ``d_k`` to ``a/2`` at fixed alpha.
     kappa : float
         ``t* = (dp.v + kappa dp.a/2) / |dp|^2``.
+    g0 : (n,) array
+        Response of ``d_k`` to a constant target offset (the latency lead).
+    mu : float
+        Pace response to a constant offset, ``(1' M c) / (c' M c)``.
     """
 
     n: int
@@ -140,6 +150,8 @@ class WindowCoefficients:
     g1: np.ndarray
     g2: np.ndarray
     kappa: float
+    g0: np.ndarray
+    mu: float
 
 
 @lru_cache(maxsize=4096)
@@ -154,12 +166,15 @@ def window_coefficients(n: int, lam: float) -> WindowCoefficients:
     M = np.eye(n) - S @ G
     c = np.arange(1, n + 1, dtype=float)
     c2 = c * c
-    kappa = float(c2 @ M @ c) / float(c @ M @ c)
+    cMc = float(c @ M @ c)
+    kappa = float(c2 @ M @ c) / cMc
+    mu = float(M.sum(axis=0) @ c) / cMc
     g1 = cosh_profile(n, lam)
     g2 = G @ c2
-    g1.flags.writeable = False
-    g2.flags.writeable = False
-    return WindowCoefficients(n=n, lam=float(lam), g1=g1, g2=g2, kappa=kappa)
+    g0 = G.sum(axis=1)
+    for arr in (g1, g2, g0):
+        arr.flags.writeable = False
+    return WindowCoefficients(n=n, lam=float(lam), g1=g1, g2=g2, kappa=kappa, g0=g0, mu=mu)
 
 
 @lru_cache(maxsize=1024)
@@ -204,24 +219,30 @@ class ClosedForm:
     residual: np.ndarray
 
 
+def _pace_coefficients(cfg: PPCConfig, n: int, lam: float, lead: float, accel: bool) -> tuple[float, float]:
+    """``(kv, ka)`` with ``t* = (kv dp.v + ka dp.a/2) / |dp|^2`` for window ``n``."""
+    if cfg.second_order == "paper":
+        return 1.0, 2.0 * paper_alpha_coefficient(n)
+    if not lead and not accel:
+        return 1.0, 0.0
+    wc = window_coefficients(n, lam)
+    return 1.0 + lead * wc.mu, wc.kappa + 2.0 * lead + lead * lead * wc.mu
+
+
 def _t_raw(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray | None,
-           dp_norm2: float, n: int, lam: float) -> float:
+           dp_norm2: float, n: int, lam: float, lead: float = 0.0) -> float:
     """Unclamped ``t = alpha - 1`` for window ``n`` under the configured variant."""
+    kv, ka = _pace_coefficients(cfg, n, lam, lead, a is not None)
     if not cfg.alpha_cos_theta:
         # Ablation "alpha w/o cos-theta": magnitudes instead of projections.
         dpn = math.sqrt(dp_norm2)
-        t = float(np.linalg.norm(v)) / dpn
+        t = kv * float(np.linalg.norm(v)) / dpn
         if a is not None:
-            coef = (paper_alpha_coefficient(n) if cfg.second_order == "paper"
-                    else 0.5 * window_coefficients(n, lam).kappa)
-            t += coef * float(np.linalg.norm(a)) / dpn
+            t += 0.5 * ka * float(np.linalg.norm(a)) / dpn
         return t
-    t = float(dp @ v) / dp_norm2
+    t = kv * float(dp @ v) / dp_norm2
     if a is not None:
-        if cfg.second_order == "paper":
-            t += paper_alpha_coefficient(n) * float(dp @ a) / dp_norm2
-        else:
-            t += 0.5 * window_coefficients(n, lam).kappa * float(dp @ a) / dp_norm2
+        t += 0.5 * ka * float(dp @ a) / dp_norm2
     return t
 
 
@@ -234,6 +255,7 @@ def solve_closed(
     lam: float | None = None,
     kexec_cap: int | None = None,
     alpha_filter: Callable[[float], float] | None = None,
+    lead_steps: float = 0.0,
 ) -> ClosedForm:
     """Closed-form PPC correction of one chunk (SPEC §2).
 
@@ -255,6 +277,10 @@ def solve_closed(
     alpha_filter : callable, optional
         ``alpha -> alpha`` applied once to the clamped optimum (the Kalman filter);
         the window and the path channel then follow the filtered alpha.
+    lead_steps : float
+        Env steps between the observation the chunk was planned from and the start of
+        its execution (inference latency); the target is led by that many steps
+        (module docstring). Not defined for ``second_order="paper"``.
 
     Returns
     -------
@@ -262,6 +288,10 @@ def solve_closed(
     """
     cfg = config
     lam = cfg.lam if lam is None else float(lam)
+    lead = float(lead_steps)
+    if lead and cfg.second_order == "paper":
+        raise ValueError("lead_steps: the paper's second-order formulas have no latency lead; "
+                         "use second_order='exact' or 'off', or lead_steps=0")
     if a is not None and (cfg.second_order == "off" or not a.any()):
         a = None
     T, K, H = cfg.T, cfg.K, cfg.H_eff
@@ -270,19 +300,19 @@ def solve_closed(
     pace_on = cfg.use_alpha and dp_norm2 > DP_EPS_M * DP_EPS_M
 
     if pace_on:
-        # First-order t does not depend on n; with acceleration, kappa(n) does, and
-        # n = K_exec(alpha): iterate to a consistent (n, t), shrinking n only, so the
-        # loop ends (at most a few passes; usually one).
+        # First-order t without lead does not depend on n; with acceleration or a lead
+        # it does (kappa(n), mu(n)), and n = K_exec(alpha): iterate to a consistent
+        # (n, t), shrinking n only, so the loop ends (usually after one pass).
         t_raw = _t_raw(cfg, dp, v, None, dp_norm2, H, lam)
         n = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
-        if a is not None:
-            t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam)
+        if a is not None or lead:
+            t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam, lead)
             for _ in range(T):
                 n_new = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
                 if n_new >= n:
                     break
                 n = n_new
-                t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam)
+                t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam, lead)
         t = min(max(t_raw, 0.0), t_max)
     else:
         t_raw = t = 0.0
@@ -302,8 +332,12 @@ def solve_closed(
     else:
         base = v if not cfg.delta_perp_projection else residual
         deltas = np.outer(_profile(cfg.path_profile, n, lam), base)
-        if a is not None:
-            deltas += np.outer(window_coefficients(n, lam).g2, 0.5 * a)
+        if a is not None or lead:
+            wc = window_coefficients(n, lam)
+            if lead:
+                deltas += np.outer(lead * wc.g0, v)
+            if a is not None:
+                deltas += np.outer(wc.g2 + 2.0 * lead * wc.g1 + lead * lead * wc.g0, 0.5 * a)
     return ClosedForm(alpha=alpha, alpha_raw=1.0 + t_raw, n=n, t=t, deltas=deltas, residual=residual)
 
 
@@ -334,17 +368,19 @@ def _paper_deltas(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray |
 
 
 @lru_cache(maxsize=64)
-def _tables(T: int, lam: float, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Zero-padded coefficient tables indexed by window n = 0..T: g1 (T+1, T), g2, kappa (T+1,)."""
-    G1 = np.zeros((T + 1, T))
-    G2 = np.zeros((T + 1, T))
-    kap = np.zeros(T + 1)
+def _tables(T: int, lam: float, kind: str) -> dict[str, np.ndarray]:
+    """Zero-padded coefficient tables indexed by window n = 0..T (rows (T+1, T) or (T+1,))."""
+    tab = {k: np.zeros((T + 1, T)) for k in ("prof", "g1", "g2", "g0")}
+    tab.update({k: np.zeros(T + 1) for k in ("kappa", "mu")})
     for n in range(1, T + 1):
-        G1[n, :n] = _profile(kind, n, lam)
         wc = window_coefficients(n, lam)
-        G2[n, :n] = wc.g2
-        kap[n] = wc.kappa
-    return G1, G2, kap
+        tab["prof"][n, :n] = _profile(kind, n, lam)
+        tab["g1"][n, :n] = wc.g1
+        tab["g2"][n, :n] = wc.g2
+        tab["g0"][n, :n] = wc.g0
+        tab["kappa"][n] = wc.kappa
+        tab["mu"][n] = wc.mu
+    return tab
 
 
 def _k_exec_vec(alpha: np.ndarray, T: int, K: int, H: int, cap: int | None) -> np.ndarray:
@@ -362,6 +398,7 @@ def solve_closed_batch(
     *,
     lam: float | None = None,
     kexec_cap: int | None = None,
+    lead_steps: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Vectorised :func:`solve_closed` over ``B`` chunks (same config for all).
 
@@ -369,6 +406,7 @@ def solve_closed_batch(
     ----------
     dp, v : (B, 3) arrays (m/step)
     a : (B, 3) array or None (m/step^2)
+    lam, kexec_cap, lead_steps : as :func:`solve_closed`, shared by all chunks
 
     Returns
     -------
@@ -385,13 +423,14 @@ def solve_closed_batch(
     """
     cfg = config
     lam = cfg.lam if lam is None else float(lam)
+    lead = float(lead_steps)
     if a is not None and cfg.second_order == "off":
         a = None
     if cfg.second_order == "paper" or (not cfg.alpha_cos_theta and a is not None):
-        return _batch_by_loop(dp, v, a, cfg, lam, kexec_cap)
+        return _batch_by_loop(dp, v, a, cfg, lam, kexec_cap, lead)
     T, K, H = cfg.T, cfg.K, cfg.H_eff
     t_max = T / K - 1.0
-    G1, G2, KAP = _tables(T, lam, cfg.path_profile)
+    tab = _tables(T, lam, cfg.path_profile)
     B = dp.shape[0]
     dp2 = np.einsum("bi,bi->b", dp, dp)
     pace_on = dp2 > DP_EPS_M * DP_EPS_M
@@ -404,16 +443,21 @@ def solve_closed_batch(
         t1 = np.linalg.norm(v, axis=1) / np.sqrt(safe)
     t1 = np.where(pace_on, t1, 0.0)
     n = _k_exec_vec(1.0 + np.clip(t1, 0.0, t_max), T, K, H, kexec_cap)
-    if a is not None:
-        dpa = np.where(pace_on, np.einsum("bi,bi->b", dp, a) / safe, 0.0)
-        t_raw = t1 + 0.5 * KAP[n] * dpa
+    if a is not None or lead:
+        dpa = np.zeros(B) if a is None else np.where(pace_on, np.einsum("bi,bi->b", dp, a) / safe, 0.0)
+
+        def t_of(n: np.ndarray) -> np.ndarray:
+            mu = tab["mu"][n]
+            return (1.0 + lead * mu) * t1 + 0.5 * (tab["kappa"][n] + 2.0 * lead + lead * lead * mu) * dpa
+
+        t_raw = t_of(n)
         for _ in range(T):
             n_new = _k_exec_vec(1.0 + np.clip(t_raw, 0.0, t_max), T, K, H, kexec_cap)
             shrink = n_new < n
             if not shrink.any():
                 break
             n = np.where(shrink, n_new, n)
-            t_raw = t1 + 0.5 * KAP[n] * dpa
+            t_raw = t_of(n)
     else:
         t_raw = t1
     t = np.clip(t_raw, 0.0, t_max)
@@ -424,14 +468,17 @@ def solve_closed_batch(
         deltas = np.zeros((B, n_max, 3))
     else:
         base = v if not cfg.delta_perp_projection else residual
-        deltas = G1[n, :n_max, None] * base[:, None, :]
+        deltas = tab["prof"][n, :n_max, None] * base[:, None, :]
+        if lead:
+            deltas += (lead * tab["g0"][n, :n_max, None]) * v[:, None, :]
         if a is not None:
-            deltas += G2[n, :n_max, None] * (0.5 * a)[:, None, :]
+            resp = tab["g2"][n, :n_max] + 2.0 * lead * tab["g1"][n, :n_max] + lead * lead * tab["g0"][n, :n_max]
+            deltas += resp[:, :, None] * (0.5 * a)[:, None, :]
     return alpha, n, deltas, residual
 
 
-def _batch_by_loop(dp, v, a, cfg, lam, kexec_cap):
-    res = [solve_closed(dp[b], v[b], None if a is None else a[b], cfg, lam=lam, kexec_cap=kexec_cap)
+def _batch_by_loop(dp, v, a, cfg, lam, kexec_cap, lead):
+    res = [solve_closed(dp[b], v[b], None if a is None else a[b], cfg, lam=lam, kexec_cap=kexec_cap, lead_steps=lead)
            for b in range(dp.shape[0])]
     n = np.array([r.n for r in res], dtype=np.int64)
     n_max = int(n.max()) if len(res) else 0

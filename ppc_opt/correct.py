@@ -411,7 +411,8 @@ def correct(
         Upper bound on ``K_exec`` (the latch's ``T//4``).
     alpha_filter : callable, optional
         ``alpha -> alpha`` (the wrapper's Kalman filter), called once; the QP then
-        keeps that alpha fixed and optimises the path channel.
+        keeps that alpha fixed and optimises the path channel. Not called when the
+        target is static (the bit-for-bit identity path).
 
     Returns
     -------

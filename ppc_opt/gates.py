@@ -20,6 +20,8 @@ from typing import Sequence
 REASON_TELEPORT = "nu_teleport"
 REASON_JUMP = "nu_jump"
 REASON_GRASP = "grasp"
+#: The gripper reports that it holds the object (``PPC.correct(holding=True)``).
+REASON_HOLDING = "holding"
 
 Vec3 = Sequence[float]
 

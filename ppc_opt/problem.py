@@ -19,11 +19,12 @@ per call only the ``dp`` direction enters ``P`` (one row/column) and ``q``, ``l`
 are vectors.
 
 Constraints (each switchable by name) are written on the *real* chunk: step ``k``'s
-translation is ``u_k = base_k + (s - s_ref) e + d_k`` where ``base_k`` is the warped
-chunk's planned translation (:func:`ppc_opt.warp.warp_xyz`) at the reference pace
-``alpha_ref`` and ``s_ref = (alpha_ref - 1)|dp|``. This is exact at ``alpha =
-alpha_ref`` and for constant chunks; for a non-constant chunk and another alpha it is
-the first-order model, and :mod:`ppc_opt.correct` checks the returned chunk and
+translation is ``u_k = base_k + (s - s_ref)/|dp| * slope_k + d_k`` where ``base_k`` is
+the warped chunk's planned translation at the reference pace ``alpha_ref``, ``slope_k``
+its derivative in alpha (:func:`ppc_opt.warp.warp_xyz_with_slope`) and ``s_ref =
+(alpha_ref - 1)|dp|``. This is exact for constant chunks (``slope_k = dp``) and, for any
+chunk, for every alpha that keeps each ``alpha*k`` in the same chunk row as
+``alpha_ref*k``; beyond that :mod:`ppc_opt.correct` checks the returned chunk and
 re-solves with alpha fixed when it matters.
 
 ========================  ===================================================
@@ -64,7 +65,7 @@ _ZERO3.flags.writeable = False
 
 @dataclass(frozen=True)
 class _Structure:
-    """Matrices that depend only on the window ``n`` and ``lam``."""
+    """Matrices that depend only on the window ``n`` (lam is added per call: it varies)."""
 
     n: int
     c: np.ndarray            # (n,)   j = 1..n
@@ -76,10 +77,12 @@ class _Structure:
     S3: np.ndarray           # (3n, 3n) kron(S, I3): waypoint j = sum of the first j steps
     I3n: np.ndarray          # (3n, 3n) identity
     ones_n: np.ndarray       # (n, 1)
+    neg_w: np.ndarray        # (n, 1)  -w
+    d_diag: np.ndarray       # flat indices of the d diagonal of P
 
 
-@lru_cache(maxsize=512)
-def _structure(n: int, lam: float) -> _Structure:
+@lru_cache(maxsize=64)
+def _structure(n: int) -> _Structure:
     c = np.arange(1, n + 1, dtype=float)
     rev1 = np.cumsum(c[::-1])[::-1]            # sum_{j>=i+1} j  (0-indexed i)
     rev2 = np.cumsum((c * c)[::-1])[::-1]
@@ -87,14 +90,17 @@ def _structure(n: int, lam: float) -> _Structure:
     StS = (n - np.maximum(i[:, None], i[None, :])).astype(float)
     P = np.zeros((1 + 3 * n, 1 + 3 * n))
     P[0, 0] = float(c @ c)
-    P[1:, 1:] = np.kron(StS, np.eye(3)) + lam * np.eye(3 * n)
+    P[1:, 1:] = np.kron(StS, np.eye(3))          # + lam on the d diagonal, per call (lam varies)
     S3 = np.kron(np.tril(np.ones((n, n))), np.eye(3))
     I3n = np.eye(3 * n)
     ones_n = np.ones((n, 1))
     for arr in (c, rev1, rev2, P, S3, I3n, ones_n):
         arr.flags.writeable = False
+    d_diag = np.arange(1, 1 + 3 * n) * (1 + 3 * n + 1)            # flat indices of P's d diagonal
+    d_diag.flags.writeable = False
     return _Structure(n=n, c=c, sum_j2=float(c @ c), sum_j3=float(c @ (c * c)), w=rev1[:, None],
-                      w2=rev2[:, None], P=P, S3=S3, I3n=I3n, ones_n=ones_n)
+                      w2=rev2[:, None], P=P, S3=S3, I3n=I3n, ones_n=ones_n, neg_w=-rev1[:, None],
+                      d_diag=d_diag)
 
 
 @dataclass(frozen=True)
@@ -110,7 +116,7 @@ class _Rows:
 
 @lru_cache(maxsize=512)
 def _rows(n: int, names: tuple[str, ...], n_joints: int) -> _Rows:
-    st = _structure(n, 1.0)
+    st = _structure(n)
     blocks, labels = [], []
     sl = {}
     m = 0
@@ -257,7 +263,11 @@ def build_problem(
     lam = cfg.lam if lam is None else float(lam)
     if a is not None and cfg.second_order == "off":
         a = None
-    st = _structure(n, lam)
+    if "workspace" in constraints and tcp is None:
+        raise ValueError("build_problem: the workspace constraint needs tcp (3,) in m")
+    if "joint_velocity" in constraints and jacobian_pinv is None:
+        raise ValueError("build_problem: the joint_velocity constraint needs jacobian_pinv (n_joints, 3)")
+    st = _structure(n)
     dpn = math.sqrt(float(dp @ dp))
     pace_on = cfg.use_alpha and dpn > DP_EPS_M
     alpha_free = pace_on and not alpha_fixed
@@ -268,22 +278,22 @@ def build_problem(
 
     nv = 1 + 3 * n
     P = st.P.copy()
+    P.flat[st.d_diag] += lam
     we = (st.w * e).reshape(-1)
     P[0, 1:] = we
     P[1:, 0] = we
     q = np.empty(nv)
     ev = float(e @ v)
+    qd = q[1:].reshape(n, 3)
+    np.multiply(st.neg_w, v, out=qd)                                   # -(w_i v)
     if a is None:
         q[0] = -st.sum_j2 * ev
-        np.multiply(st.w, v, out=q[1:].reshape(n, 3))
     else:
         q[0] = -(st.sum_j2 * ev + 0.5 * st.sum_j3 * float(e @ a))
-        np.multiply(st.w, v, out=q[1:].reshape(n, 3))
-        q[1:].reshape(n, 3)[...] += st.w2 * (0.5 * a)
-    q[1:] *= -1.0
+        qd -= st.w2 * (0.5 * a)                                         # -(w2_i a/2)
 
     nj = 0 if jacobian_pinv is None else jacobian_pinv.shape[0]
-    rows = _rows(n, tuple(constraints), nj)
+    rows = _rows(n, constraints if type(constraints) is tuple else tuple(constraints), nj)
     A = rows.A.copy()
     m = A.shape[0]
     l = np.empty(m)

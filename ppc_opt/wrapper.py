@@ -36,7 +36,7 @@ from ppc_opt.correct import correct as _correct
 from ppc_opt.correct import identity as _identity
 from ppc_opt.correct import validate_config
 from ppc_opt.errors import PPCInputError
-from ppc_opt.gates import grasp_gate, nu_gate
+from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch
 
 Mode = Literal["closed", "qp", "auto"]
@@ -225,7 +225,8 @@ class PPC:
 
     def correct(self, chunk: np.ndarray, v: Any, *, accel: Any = None, tcp: Any = None,
                 obj_pos: Any = None, obj_vel: Any = None, q: Any = None,
-                jacobian: Any = None, v_var: float = 0.0) -> Correction:
+                jacobian: Any = None, v_var: float = 0.0, holding: bool = False,
+                lead_steps: float = 0.0) -> Correction:
         """Correct one chunk at a chunk reset.
 
         Parameters
@@ -251,6 +252,13 @@ class PPC:
         v_var : float
             Per-axis variance of ``v`` from the velocity source, (m/step)^2; 0 for the
             oracle (filter gain 1).
+        holding : bool
+            The gripper holds the object (the robot's own grasp detector). Fires the
+            grasp gate whatever the TCP-object distance: a held object moves with the
+            hand, and its motion is not the target's (docs/wrapper.md).
+        lead_steps : float
+            Env steps between the chunk's observation and the start of its execution
+            (inference latency); the correction leads the target by as much.
 
         Returns
         -------
@@ -276,6 +284,8 @@ class PPC:
                                     "before correct()) when obj_pos is given for the grasp gate")
             grasp, gate_reason = grasp_gate(tcp_t, _vec3("obj_pos", obj_pos, "m")[1],
                                             cfg.grasp_radius_m)
+        if holding and not grasp:
+            grasp, gate_reason = True, REASON_HOLDING
         ov = None if obj_vel is None else _vec3("obj_vel", obj_vel, "m/s")[1]
         nu, nu_reason = nu_gate(vt, ov, cfg.jump_threshold_m)
         if nu:

@@ -2,7 +2,7 @@
 
     python scripts/render_movebench_frames.py            # writes docs/img/*.png
 
-Frame: the human render camera (512 x 512) after ``--step`` oracle steps of seed 0,
+Frame: the human render camera (512 x 512) after ``--step`` oracle steps of seed ``i`` for the i-th env,
 with the episode's overhead and wrist camera views (128 px) inset at the bottom.
 Tracks: the object's planar path over a whole episode (robot idle) for seeds 0..3.
 """
@@ -78,8 +78,8 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
-    for suffix in ENV_SUFFIXES:
-        img, name = frame(suffix, args.step, args.seed)
+    for i, suffix in enumerate(ENV_SUFFIXES):  # seed + i: a different object per picture
+        img, name = frame(suffix, args.step, args.seed + i)
         Image.fromarray(img).save(OUT / f"{suffix}.png")
         print(f"{suffix}: {name}")
     tracks()

@@ -152,6 +152,9 @@ class CasADiBackend(Backend):
             ws.lbx[...] = problem.lb
         if problem.ub is not None:
             ws.ubx[...] = problem.ub
+        # CasADi rejects lba > uba (an exception, "ill-posed problem"): infeasible.
+        if (ws.lba > ws.uba).any() or (ws.lbx > ws.ubx).any():
+            return QPSolution("infeasible", None, extras={"message": "some l > u"})
         if warm_start is not None:
             x0, y0, z0 = split_warm_start(warm_start, problem.n, problem.m)
             if x0 is not None:

@@ -17,6 +17,7 @@ problem identical to what the other backends solve.
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import clarabel  # noqa: F401  (the solver; imported so a missing one is reported)
@@ -160,20 +161,24 @@ class CVXPYBackend(Backend):
         settings = {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol,
                     "tol_ktratio": tol, "max_iter": self.options["max_iter"],
                     **self.options["solver_options"]}
-        if time_limit_s is not None:
-            settings["time_limit"] = float(time_limit_s)
+        # Always set: CVXPY may keep the Clarabel solver between solves, and a
+        # limit left over from an earlier call would stay in force.
+        settings["time_limit"] = float("inf") if time_limit_s is None else float(time_limit_s)
         try:
-            ws.problem.solve(solver=cp.CLARABEL, **settings)
+            with warnings.catch_warnings():
+                # "Solution may be inaccurate": reported as a status instead.
+                warnings.simplefilter("ignore", UserWarning)
+                ws.problem.solve(solver=cp.CLARABEL, **settings)
         except cp.error.SolverError as exc:
             return QPSolution("numerical_error", None, extras={"exception": repr(exc)})
         stats = ws.problem.solver_stats
         raw = ws.problem.status
         status = _STATUS.get(raw)
-        if status is None:  # user_limit: iteration or time limit
-            text = str(getattr(stats, "extra_stats", "") or "").lower()
-            status = "time_limit" if "time" in text else "max_iter"
-        extras = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
         iterations = int(stats.num_iters or 0) if stats is not None else 0
+        if status is None:  # user_limit: Clarabel stopped on iterations or on time
+            stopped_early = iterations < self.options["max_iter"]
+            status = "time_limit" if time_limit_s is not None and stopped_early else "max_iter"
+        extras = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
         if status in ("infeasible", "error") or ws.x.value is None:
             return QPSolution(status if ws.x.value is None or status != "solved" else "error",
                               None, iterations=iterations, extras=extras)

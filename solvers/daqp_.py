@@ -166,14 +166,21 @@ class DAQPBackend(Backend):
             update["sense"] = self._sense(ws, problem, warm_start)
         elif not self.options["reuse_active_set"]:
             update["sense"] = np.zeros_like(ws.zeros_sense)
-        if not ws.ready:
-            self._setup(ws)
-            if not ws.ready:
-                return QPSolution("error", None, extras={"message": "daqp setup failed"})
         if ws.bu.shape[0]:
             update["bupper"] = ws.bu
             update["blower"] = ws.bl
-        model.update(f=ws.f, **update)
+        if not ws.ready:
+            self._setup(ws)
+            flag = 0 if ws.ready else -1
+        else:
+            flag = model.update(f=ws.f, **update)
+        if flag < 0:
+            # DAQP refuses data with some lower bound above its upper bound: that
+            # problem is infeasible. Anything else is reported as an error.
+            if (ws.bl > ws.bu).any():
+                return QPSolution("infeasible", None, extras={"message": "some l > u"})
+            ws.ready = False  # rebuild on the next call
+            return QPSolution("error", None, extras={"message": f"daqp update/setup flag {flag}"})
         x, fval, flag, info = model.solve()
         restarted = False
         if (warm or self.options["reuse_active_set"]) and (

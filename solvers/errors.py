@@ -47,10 +47,11 @@ class BackendNotInstalledError(SolverError, ImportError):
     """
 
     def __init__(self, name: str, package: str, hint: str):
-        self.name = name
         self.package = package
         self.hint = hint
+        self.name = name
         super().__init__(str(self))
+        self.name = name  # ImportError.__init__ resets .name to None
 
     def __str__(self) -> str:
         return (

@@ -16,7 +16,10 @@ never raw integers (they changed between 0.6 and 1.x).
 
 Defaults, chosen by measurement (docs/solvers.md): ``eps_abs = eps_rel = 1e-6``
 with polishing, which makes the solution exact whenever the active set is
-identified (no active constraint: agreement 1e-12 with the exact optimum);
+identified (no active constraint: agreement 1e-13 with the exact optimum). On the
+PPC problems 1e-5 was as accurate with ~30 % fewer iterations, but on the random
+test problems it left the active set unidentified more often (worst x error 6.9e-6
+and violation 1e-5, vs 1.1e-6 and 1.5e-7 at 1e-6); 1e-4 broke identification;
 ``adaptive_rho_interval = 25`` (OSQP's default ``0`` picks the interval from
 the measured setup time, which makes iteration counts machine-dependent);
 ``check_termination = 5`` so a warm-started solve can stop early;
@@ -53,6 +56,7 @@ _STATUS = {
     _S.OSQP_UNSOLVED: "error",
 }
 _NO_TIME_LIMIT_S = 1e10  # OSQP's own default ("no limit")
+_POLISH_TOL = 1e-9       # relative feasibility / multiplier-sign slack of the polish
 
 
 class _Workspace:
@@ -68,7 +72,8 @@ class OSQPBackend(Backend):
     -------
     eps_abs, eps_rel : float
         ADMM stopping tolerances (OSQP default 1e-3 is too loose for the agreement
-        tests, SPEC §5).
+        tests, SPEC §5; the polish makes the result exact once ADMM has found the
+        active set).
     polishing : bool
         Solve the KKT system of the identified active set after ADMM (exact
         solution when it succeeds).
@@ -187,12 +192,11 @@ class OSQPBackend(Backend):
                 time_limit=_NO_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s))
             ws.time_limit_s = time_limit_s
         self._load_bounds(ws, problem)
-        try:
-            solver.update_data_vec(q=problem.q, l=ws.l, u=ws.u)
-        except ValueError:
-            if (ws.l > ws.u).any():  # OSQP rejects l > u: an infeasible problem
-                return QPSolution("infeasible", None, extras={"message": "some l > u"})
-            raise
+        # OSQP rejects l > u (and prints an error from C): that problem is infeasible.
+        if (ws.l > ws.u).any():
+            return QPSolution("infeasible", None, extras={"message": "some l > u"})
+        if solver.update_data_vec(q=problem.q, l=ws.l, u=ws.u):
+            return QPSolution("error", None, extras={"message": "osqp_update_data_vec failed"})
         Px = ws.P_pat.values(problem.P)
         A_vals = ws.A_pat.values(problem.A)
         Px_bytes, A_bytes = Px.tobytes(), A_vals.tobytes()
@@ -201,8 +205,10 @@ class OSQPBackend(Backend):
         if new_P or new_A:
             if new_A:
                 ws.Ax[ws.a_pos] = A_vals
-            solver.update_data_mat(P_x=Px if new_P else None, P_i=None,
-                                   A_x=ws.Ax if new_A else None, A_i=None)
+            if solver.update_data_mat(P_x=Px if new_P else None, P_i=None,
+                                      A_x=ws.Ax if new_A else None, A_i=None):
+                return QPSolution("error", None,
+                                  extras={"message": "osqp_update_data_mat failed"})
             ws.Px_bytes, ws.A_bytes = Px_bytes, A_bytes
         if warm_start is not None:
             x0, y0, z0 = split_warm_start(warm_start, ws.n, ws.m)
@@ -217,18 +223,21 @@ class OSQPBackend(Backend):
         info = solver.info
         raw = info.status_val
         status = _STATUS.get(raw, "error")
-        extras = {"status": info.status, "status_polish": info.status_polish,
-                  "prim_res": info.prim_res, "dual_res": info.dual_res}
+        extras = {"status": info.status, "prim_res": info.prim_res, "dual_res": info.dual_res}
         if status == "infeasible" or status == "error":
             return QPSolution(status, None, iterations=info.iter, extras=extras)
         sol = solver.solution
         x = np.array(sol.x)
         ys = np.array(sol.y)
-        if status == "solved" and self.options["polishing"]:
+        if status in ("solved", "max_iter", "numerical_error") and self.options["polishing"]:
             polished = self._polish(ws, problem, x, ys)
             extras["polished"] = polished is not None
             if polished is not None:
                 x, ys = polished
+                # An accepted polish is a verified KKT point (feasible, exact on its
+                # active set, multipliers of the right sign): optimal, whatever
+                # ADMM's own stopping test said.
+                status = "solved"
         z = None
         if problem.lb is not None or problem.ub is not None:
             z = np.zeros(ws.n)
@@ -283,12 +292,14 @@ class OSQPBackend(Backend):
             xp, ya = sol[:n], sol[n:]
             yp = np.zeros(ys.shape[0])
             yp[idx] = ya
-        tol = self.options["eps_abs"]
+        # The polished point is exact for its active set: a wrong guess shows as a
+        # clear violation, so the acceptance tolerance is tight and independent of eps.
         vp = S @ xp
+        tol = _POLISH_TOL * (1.0 + float(np.abs(vp).max(initial=0.0)))
         if ((vp - ws.l) < -tol).any() or ((vp - ws.u) > tol).any():
             return None
         if ya is not None:
-            sign_tol = tol * (1.0 + float(np.abs(ya).max()))
+            sign_tol = _POLISH_TOL * (1.0 + float(np.abs(ya).max()))
             if (ya[lo] > sign_tol).any() or (ya[~lo] < -sign_tol).any():
                 return None
         if not isfinite(float(xp @ xp)):

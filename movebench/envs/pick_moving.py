@@ -52,7 +52,9 @@ SPAWN_LEAD_S = 2.5
 PARK_POSITION_M = (3.0, 3.0, 0.5)
 """Where the eight objects not used in an episode wait (far off the table, kinematic)."""
 
-_TASK_STATE_KEYS = ("motion_seed", "object_index", "tick", "substep", "driven")
+_FINGER_REACH_M = 0.10
+"""Bound (m) on the distance from the TCP to any finger-pad point (pads: 43 mm off the
+axis, 30 mm above to 10 mm below the TCP, 20 mm wide; docs/robot.md), with margin."""
 
 
 class MoveBenchPickEnv(BaseEnv):
@@ -120,17 +122,19 @@ class MoveBenchPickEnv(BaseEnv):
         self._yaw_q = np.array([1.0, 0.0, 0.0, 0.0])
         self._initial_height_m = 0.0
         self._release_tick = -1
+        self._grasp_cache = None
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
     # ------------------------------------------------------------------ config
     @property
     def _default_sensor_configs(self):
         n = self.camera_size_px
-        overhead = sapien_utils.look_at(eye=[0.25, 0.0, 0.65], target=[-0.09, 0.0, 0.0])
+        # Static view from across the table, above the object region (SPEC §6 "overhead").
+        overhead = sapien_utils.look_at(eye=[0.20, 0.0, 0.50], target=[-0.09, 0.0, 0.0])
         # Wrist camera 12 cm behind the TCP, looking along the tool axis (+z of "tcp").
         wrist_pose = sapien.Pose(p=[0.0, 0.0, -0.12], q=[np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0])
         return [
-            CameraConfig("overhead_camera", overhead, n, n, np.deg2rad(70), 0.01, 10),
+            CameraConfig("overhead_camera", overhead, n, n, np.deg2rad(60), 0.01, 10),
             CameraConfig("wrist_camera", wrist_pose, n, n, np.deg2rad(80), 0.01, 10,
                          mount=self.agent.tcp),
         ]
@@ -186,6 +190,7 @@ class MoveBenchPickEnv(BaseEnv):
             index = names.index(options["object_name"])
         self._configure_episode(seed, index)
         self._tick, self._substep, self._driven, self._release_tick = 0, 0, True, -1
+        self._grasp_cache = None
         self._place_objects()
 
     def _configure_episode(self, motion_seed: int, object_index: int | None = None) -> None:
@@ -242,8 +247,25 @@ class MoveBenchPickEnv(BaseEnv):
     def _after_control_step(self):
         self._tick += 1
         self._substep = 0
-        if self._driven and bool(self.agent.is_grasping(self.obj)[0]):
+        self._grasp_cache = None
+        if self._driven and bool(self.object_grasped()[0]):
             self._release()
+
+    def object_grasped(self) -> torch.Tensor:
+        """``agent.is_grasping(obj)``, (1,) bool, computed at most once per control step.
+
+        The contact query is the most expensive part of a step (~45 % measured), so it
+        is skipped when the object is too far from the TCP for any finger to touch it:
+        every pad point lies within ``_FINGER_REACH_M`` of the TCP.
+        """
+        if self._grasp_cache is None:
+            gap = torch.linalg.norm(self.obj.pose.p - self.agent.tcp_pose.p, dim=1)
+            reach = _FINGER_REACH_M + float(np.linalg.norm(self.object_spec.half_extents_m))
+            if bool((gap > reach).all()):
+                self._grasp_cache = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+            else:
+                self._grasp_cache = self.agent.is_grasping(self.obj)
+        return self._grasp_cache
 
     def _release(self) -> None:
         """Hand the object to physics: dynamic, with the velocity it had (SPEC §9)."""
@@ -257,7 +279,7 @@ class MoveBenchPickEnv(BaseEnv):
 
     # ---------------------------------------------------------------- evaluate
     def evaluate(self) -> dict:
-        grasped = self.agent.is_grasping(self.obj)
+        grasped = self.object_grasped()
         lift = self.obj.pose.p[:, 2] - self._initial_height_m
         tick = min(self._tick if self._driven else self._release_tick, self.track.n_ticks)
         row = tick * self.track.substeps
@@ -332,6 +354,7 @@ class MoveBenchPickEnv(BaseEnv):
         return state
 
     def set_state_dict(self, state: dict, env_idx: torch.Tensor = None):
+        self._grasp_cache = None
         task = state.get("task")
         if task is not None:
             seed, index, tick, substep, driven = (int(round(float(x))) for x in task[0])

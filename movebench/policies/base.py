@@ -48,13 +48,14 @@ def _vector(name: str, x: Any, n: int, unit: str) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Snapshot:
     """What a policy and a wrapper see at one env tick (SPEC §6 "Observation").
 
     Every field is in the MoveBench world frame (z up, origin on the table top).
     Arrays are copied, made float64 and read-only, so a snapshot can be kept in a
-    buffer without aliasing the env's tensors.
+    buffer without aliasing the env's tensors. Snapshots compare by identity (their
+    fields are arrays).
 
     Attributes
     ----------
@@ -79,6 +80,9 @@ class Snapshot:
         kinematic teleport (SPEC §9); only PPC's nu_t gate reads it.
     instruction : str
         ``"Pick up the {name}."``.
+    holding : bool
+        The gripper reports holding the object (both pads in contact, the robot's own
+        grasp detector). PPC's grasp gate reads it: a held object moves with the hand.
     images : mapping of str to array, optional
         Camera frames by name (``"overhead"``, ``"wrist"``), ``(H, W, 3)`` uint8.
     """
@@ -92,6 +96,7 @@ class Snapshot:
     obj_quat_wxyz: np.ndarray
     obj_vel_reported_mps: np.ndarray
     instruction: str = ""
+    holding: bool = False
     images: Mapping[str, np.ndarray] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +115,7 @@ class Snapshot:
         object.__setattr__(self, "obj_quat_wxyz", _vector("obj_quat_wxyz", self.obj_quat_wxyz, 4, "unit quaternion"))
         object.__setattr__(self, "obj_vel_reported_mps",
                            _vector("obj_vel_reported_mps", self.obj_vel_reported_mps, 3, "m/s"))
+        object.__setattr__(self, "holding", bool(self.holding))
         if not isinstance(self.instruction, str):
             raise ValueError(f"Snapshot.instruction: expected a str, got {type(self.instruction).__name__}")
 

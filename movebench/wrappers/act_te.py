@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, ChunkWrapper
 
@@ -67,9 +67,9 @@ class ACTTemporalEnsembleWrapper(ChunkWrapper):
     name = "act_te"
 
     def __init__(self, policy: ChunkPolicy, *, decay_m: float = DECAY_M, buffer_size: int = BUFFER_SIZE,
-                 exec_horizon: int = 1, delay_steps: int = DEFAULT_DELAY_STEPS,
+                 exec_horizon: int = 1, delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING,
                  initial_gripper: float = OPEN_GRIPPER) -> None:
-        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+        super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if not (float(decay_m) >= 0.0 and np.isfinite(decay_m)):
             raise ValueError(f"decay_m: expected a finite decay >= 0 per chunk, got {decay_m!r}")
         for nm, val in (("buffer_size", buffer_size), ("exec_horizon", exec_horizon)):
@@ -95,7 +95,7 @@ class ACTTemporalEnsembleWrapper(ChunkWrapper):
         return super()._query(obs)
 
     def _on_chunk(self, pending: PendingChunk, obs: Snapshot) -> dict[str, Any]:
-        self._buffer.append((pending.issue_tick, pending.chunk))
+        self._buffer.append((pending.row0_tick, pending.chunk))
         return {"buffered": len(self._buffer)}
 
     def _action(self, tick: int) -> np.ndarray | None:

@@ -21,7 +21,7 @@ latency model (:mod:`movebench.latency`) and can make the same number of env ste
 :class:`PlanWrapper` is the executor shared by the wrappers that execute a plan of
 rows and re-query when it runs out (open loop, fast re-inference, BID, PPC): at a
 chunk reset it turns the chunk's *live* rows (the rows from the delivery tick on; the
-stale ones are dropped, :mod:`movebench.latency`) into the plan, and it issues the
+stale ones are dropped under ``timing="drop"``, :mod:`movebench.latency`) into the plan, and it issues the
 next call ``delay_steps`` ticks before the plan ends, so the next chunk arrives as the
 plan runs out and the previous actions keep executing during the delay.
 """
@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, LatencyModel, PendingChunk, hold_action
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, LatencyModel, PendingChunk, hold_action
 from movebench.policies.base import ChunkPolicy, Snapshot, check_chunk, chunk_size_of
 
 #: Gripper command at the start of an episode, before any action was executed
@@ -59,15 +59,18 @@ class ChunkWrapper(ABC):
     name : str
         Wrapper name used in results keys and reports.
     latency : LatencyModel
+    last_reset_tick : int or None
+        Tick of the latest chunk reset (a delivered chunk); the runner checks the
+        actions executed between two resets as one executed chunk.
     """
 
     name: ClassVar[str] = "wrapper"
 
     def __init__(self, policy: ChunkPolicy, *, delay_steps: int = DEFAULT_DELAY_STEPS,
-                 initial_gripper: float = OPEN_GRIPPER) -> None:
+                 timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER) -> None:
         self.policy = policy
         self.chunk_size = chunk_size_of(policy)
-        self.latency = LatencyModel(delay_steps)
+        self.latency = LatencyModel(delay_steps, timing)
         g = float(initial_gripper)
         if not math.isfinite(g):
             raise ValueError(f"initial_gripper: expected a finite gripper command, got {initial_gripper!r}")
@@ -77,6 +80,7 @@ class ChunkWrapper(ABC):
         self._holds = 0
         self._resets: list[dict[str, Any]] = []
         self._episode_started = False
+        self.last_reset_tick: int | None = None
 
     # ----------------------------------------------------------------- public
 
@@ -92,7 +96,8 @@ class ChunkWrapper(ABC):
 
     def config(self) -> dict[str, Any]:
         """The wrapper's parameters as a JSON-safe dict (goes into the results header)."""
-        return {"name": self.name, "delay_steps": self.delay_steps, "initial_gripper": self.initial_gripper}
+        return {"name": self.name, "delay_steps": self.delay_steps, "timing": self.latency.timing,
+                "initial_gripper": self.initial_gripper}
 
     def reset(self, seed: int | None = None) -> None:
         """Start an episode: reset the policy (with ``seed``), the latency model and all state."""
@@ -102,6 +107,7 @@ class ChunkWrapper(ABC):
         self._gripper = self.initial_gripper
         self._holds = 0
         self._resets = []
+        self.last_reset_tick = None
         self._reset_state(seed)
         self._episode_started = True
 
@@ -127,7 +133,9 @@ class ChunkWrapper(ABC):
         if pending is not None:
             self._deliver(pending, obs)
         if not self.latency.busy and self._wants_query(t):
-            self.latency.issue(t, self._query(obs))
+            t0 = time.perf_counter()
+            chunk = self._query(obs)
+            self.latency.issue(t, chunk, time.perf_counter() - t0)
             pending = self.latency.poll(t)  # delay_steps == 0: available now
             if pending is not None:
                 self._deliver(pending, obs)
@@ -182,10 +190,12 @@ class ChunkWrapper(ABC):
         t0 = time.perf_counter()
         extra = self._on_chunk(pending, obs)
         wall = time.perf_counter() - t0
-        rec: dict[str, Any] = {"issue_tick": pending.issue_tick, "ready_tick": obs.tick, "wall_s": wall}
+        rec: dict[str, Any] = {"issue_tick": pending.issue_tick, "ready_tick": obs.tick, "wall_s": wall,
+                               "policy_s": pending.compute_s}
         rec.update(extra)
         rec.setdefault("overhead_s", wall)
         self._resets.append(rec)
+        self.last_reset_tick = obs.tick
 
 
 class PlanWrapper(ChunkWrapper):
@@ -211,7 +221,7 @@ class PlanWrapper(ChunkWrapper):
         return None
 
     def _on_chunk(self, pending: PendingChunk, obs: Snapshot) -> dict[str, Any]:
-        stale = obs.tick - pending.issue_tick
+        stale = obs.tick - pending.row0_tick
         rows, extra = self._plan_rows(pending.chunk, stale, pending, obs)
         rows = np.asarray(rows, dtype=float)
         n = rows.shape[0]

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot, StochasticChunkPolicy, check_chunks, chunk_size_of
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
 from movebench.wrappers.open_loop import HORIZON_CAP
@@ -144,9 +144,9 @@ class BidirectionalDecodingWrapper(PlanWrapper):
 
     def __init__(self, policy: StochasticChunkPolicy, *, n_samples: int = N_SAMPLES, horizon: int = HORIZON_CAP,
                  overlap: int = OVERLAP, decay: float = DECAY, num_mode: int = NUM_MODE,
-                 weak_policy: StochasticChunkPolicy | None = None, delay_steps: int = DEFAULT_DELAY_STEPS,
+                 weak_policy: StochasticChunkPolicy | None = None, delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING,
                  initial_gripper: float = OPEN_GRIPPER) -> None:
-        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+        super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if not callable(getattr(policy, "sample_chunks", None)):
             raise ValueError(f"policy: BID needs a stochastic policy with sample_chunks(obs, n, rng); "
                              f"{type(policy).__name__} has none")
@@ -180,7 +180,7 @@ class BidirectionalDecodingWrapper(PlanWrapper):
     def _reset_state(self, seed: int | None) -> None:
         super()._reset_state(seed)
         self._rng = np.random.default_rng(seed)
-        self._prev: tuple[int, np.ndarray] | None = None  # (issue tick, chosen chunk)
+        self._prev: tuple[int, np.ndarray] | None = None  # (row-0 tick, chosen chunk)
 
     def _query(self, obs: Snapshot) -> np.ndarray:
         who = type(self.policy).__name__
@@ -203,7 +203,7 @@ class BidirectionalDecodingWrapper(PlanWrapper):
             prior = prev[lo:lo + min(self.overlap, strong.shape[1])]
         best, info = bid_select(strong, prior, weak, decay=self.decay, num_mode=self.num_mode)
         chosen = chunk[best]
-        self._prev = (pending.issue_tick, chosen)
+        self._prev = (pending.row0_tick, chosen)
         info["chosen"] = best
         info["overlap_rows"] = 0 if prior is None else int(prior.shape[0])
         return chosen[stale:stale + self.horizon], info

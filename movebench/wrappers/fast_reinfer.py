@@ -8,7 +8,7 @@ inference time itself, and it makes five times the calls of the baseline.
 """
 from __future__ import annotations
 
-from movebench.latency import DEFAULT_DELAY_STEPS
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING
 from movebench.policies.base import ChunkPolicy
 from movebench.wrappers.base import OPEN_GRIPPER
 from movebench.wrappers.open_loop import OpenLoopWrapper
@@ -32,5 +32,5 @@ class FastReinferWrapper(OpenLoopWrapper):
     name = "fast_reinfer"
 
     def __init__(self, policy: ChunkPolicy, *, every: int = REINFER_EVERY,
-                 delay_steps: int = DEFAULT_DELAY_STEPS, initial_gripper: float = OPEN_GRIPPER) -> None:
-        super().__init__(policy, horizon=every, delay_steps=delay_steps, initial_gripper=initial_gripper)
+                 delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER) -> None:
+        super().__init__(policy, horizon=every, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
 
@@ -35,8 +35,8 @@ class OpenLoopWrapper(PlanWrapper):
     name = "open_loop"
 
     def __init__(self, policy: ChunkPolicy, *, horizon: int = HORIZON_CAP,
-                 delay_steps: int = DEFAULT_DELAY_STEPS, initial_gripper: float = OPEN_GRIPPER) -> None:
-        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+                 delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER) -> None:
+        super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon: expected an int >= 1 (env steps per chunk), got {horizon!r}")
         self.horizon = min(int(horizon), self.chunk_size)

@@ -37,7 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, PendingChunk
+from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.results import json_safe
 from movebench.velocity import VelocityEstimate, VelocitySource
@@ -81,13 +81,18 @@ class PPCWrapper(PlanWrapper):
         simulation, as the paper); False: the gate is a jump detector.
     delay_steps : int
         Inference latency (env steps).
+    warmup : bool
+        Run one throw-away correction at construction so that one-time costs (the QP
+        backend's lazy import and set-up: ~11 ms measured here for DAQP, against
+        0.2 ms per solve afterwards) are not counted as the first reset's overhead.
     """
 
     def __init__(self, policy: ChunkPolicy, velocity: VelocitySource, *, mode: str = "auto",
                  config: PPCConfig | None = None, jacobian_fn: JacobianFn | None = None,
                  use_accel: bool = True, sim_velocity_gate: bool = True,
-                 delay_steps: int = DEFAULT_DELAY_STEPS, initial_gripper: float = OPEN_GRIPPER) -> None:
-        super().__init__(policy, delay_steps=delay_steps, initial_gripper=initial_gripper)
+                 delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER,
+                 warmup: bool = True) -> None:
+        super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if mode not in _MODES:
             raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
         if not (callable(getattr(velocity, "update", None)) and callable(getattr(velocity, "reset", None))):
@@ -100,16 +105,29 @@ class PPCWrapper(PlanWrapper):
         self.jacobian_fn = jacobian_fn
         self.use_accel = bool(use_accel)
         self.sim_velocity_gate = bool(sim_velocity_gate)
+        if self.chunk_size < self.ppc.config.T:
+            raise ValueError(f"config.T: expected <= policy.chunk_size = {self.chunk_size} (rows PPC may read), "
+                             f"got {self.ppc.config.T}; pass PPCConfig(T={self.chunk_size})")
         if self.chunk_size - self.delay_steps < 1:
             raise ValueError(f"delay_steps: {self.delay_steps} leaves no live row of a {self.chunk_size}-row chunk")
+        if warmup:
+            self._warmup()
+
+    def _warmup(self) -> None:
+        """One correction of a synthetic chunk (qp/auto: one that needs the solver), then a clean state."""
+        cfg = self.ppc.config
+        chunk = np.zeros((cfg.T, 7))
+        chunk[:, 0] = 0.01
+        # The TCP 1 mm inside the workspace's +x face, the chunk heading out of it: the
+        # closed form leaves the box, so "auto" solves the QP as "qp" does.
+        tcp = 0.5 * (np.asarray(cfg.workspace_lo_m) + np.asarray(cfg.workspace_hi_m))
+        tcp[0] = cfg.workspace_hi_m[0] - 0.001
+        self.ppc.correct(chunk, np.array([0.0, 0.003, 0.0]), tcp=tcp)
+        self.ppc.reset_episode()
 
     @property
     def name(self) -> str:  # type: ignore[override]
         return f"ppc_{self.mode}"
-
-    @property
-    def config_ppc(self) -> PPCConfig:
-        return self.ppc.config
 
     def config(self) -> dict[str, Any]:
         vcfg = self.velocity.config() if callable(getattr(self.velocity, "config", None)) \
@@ -145,7 +163,7 @@ class PPCWrapper(PlanWrapper):
         out = self.ppc.correct(
             rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
             obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
-            q=obs.qpos_rad, jacobian=J, v_var=float(est.var))
+            q=obs.qpos_rad, jacobian=J, v_var=float(est.var), holding=obs.holding)
         overhead = time.perf_counter() - t0
         trace = json_safe(asdict(self.ppc.trace[-1]))
         extra = {

@@ -66,9 +66,9 @@ def stamps(actions: np.ndarray) -> list:
 
 
 def test_model_delivers_after_delay_and_counts_calls():
-    m = LatencyModel(delay_steps=2)
+    m = LatencyModel(delay_steps=2, timing="drop")
     p = m.issue(5, np.zeros((4, 7)))
-    assert (p.issue_tick, p.ready_tick, p.stale_rows, m.calls) == (5, 7, 2, 1)
+    assert (p.issue_tick, p.ready_tick, p.row0_tick, p.stale_rows, m.calls) == (5, 7, 5, 2, 1)
     assert m.busy and m.poll(5) is None and m.poll(6) is None
     got = m.poll(7)
     assert got is p and not m.busy and m.poll(8) is None
@@ -76,6 +76,14 @@ def test_model_delivers_after_delay_and_counts_calls():
     assert m.calls == 2
     m.reset()
     assert m.calls == 0 and not m.busy
+
+
+def test_shift_timing_starts_the_chunk_on_arrival():
+    m = LatencyModel(delay_steps=2)  # default timing "shift"
+    p = m.issue(5, np.zeros((4, 7)))
+    assert (p.issue_tick, p.ready_tick, p.row0_tick, p.stale_rows) == (5, 7, 7, 0)
+    with pytest.raises(ValueError, match="timing"):
+        LatencyModel(2, timing="late")
 
 
 def test_one_call_in_flight():
@@ -110,21 +118,39 @@ def test_open_loop_timeline_free_inference():
     assert stamps(acts) == expected
 
 
-def test_open_loop_timeline_two_step_delay():
+def test_open_loop_timeline_two_step_delay_shift():
+    # Chunk A (issued 0) arrives at 2 and runs rows 0..9 at ticks 2..11; B is issued at
+    # 10 (d ticks before A's plan ends), arrives at 12 and starts at its row 0.
+    pol = StampPolicy()
+    acts = run(OpenLoopWrapper(pol, horizon=10, delay_steps=2), 25)
+    expected = [HOLD, HOLD] + [(0, t - 2) for t in range(2, 12)] + [(10, t - 12) for t in range(12, 22)] + \
+        [(20, t - 22) for t in range(22, 25)]
+    assert stamps(acts) == expected
+    assert pol.calls == [0, 10, 20]
+
+
+def test_open_loop_timeline_two_step_delay_drop():
     # Chunk A (issued 0) arrives at 2: rows 0-1 are stale, rows 2..11 run at ticks 2..11;
     # B is issued at 10 (d ticks before A's plan ends) and arrives at 12, and so on.
     pol = StampPolicy()
-    acts = run(OpenLoopWrapper(pol, horizon=10, delay_steps=2), 25)
+    acts = run(OpenLoopWrapper(pol, horizon=10, delay_steps=2, timing="drop"), 25)
     expected = [HOLD, HOLD] + [(0, t) for t in range(2, 12)] + [(10, t - 10) for t in range(12, 22)] + \
         [(20, t - 20) for t in range(22, 25)]
     assert stamps(acts) == expected
     assert pol.calls == [0, 10, 20]
 
 
-def test_fast_reinfer_timeline_two_step_delay():
+def test_fast_reinfer_timeline_two_step_delay_shift():
+    pol = StampPolicy()
+    acts = run(FastReinferWrapper(pol, delay_steps=2), 10)
+    assert stamps(acts) == [HOLD, HOLD, (0, 0), (0, 1), (2, 0), (2, 1), (4, 0), (4, 1), (6, 0), (6, 1)]
+    assert pol.calls == [0, 2, 4, 6, 8]
+
+
+def test_fast_reinfer_timeline_two_step_delay_drop():
     # Every call is in flight while the previous chunk's two live rows execute.
     pol = StampPolicy()
-    w = FastReinferWrapper(pol, delay_steps=2)
+    w = FastReinferWrapper(pol, delay_steps=2, timing="drop")
     acts = run(w, 10)
     assert stamps(acts) == [HOLD, HOLD, (0, 2), (0, 3), (2, 2), (2, 3), (4, 2), (4, 3), (6, 2), (6, 3)]
     assert pol.calls == [0, 2, 4, 6, 8]
@@ -133,7 +159,7 @@ def test_fast_reinfer_timeline_two_step_delay():
 def test_plan_shorter_than_delay_holds_with_previous_gripper():
     # A 3-row chunk with d = 2 has one live row: the robot holds every other tick,
     # keeping the gripper command of the last executed row (-1, closed).
-    acts = run(OpenLoopWrapper(StampPolicy(chunk_size=3, gripper=-1.0), delay_steps=2), 8)
+    acts = run(OpenLoopWrapper(StampPolicy(chunk_size=3, gripper=-1.0), delay_steps=2, timing="drop"), 8)
     np.testing.assert_array_equal(acts[0], hold_action(1.0))    # before any action: initial (open)
     np.testing.assert_array_equal(acts[3], hold_action(-1.0))   # after a row with gripper -1
     assert [(int(a[0]), int(a[1])) if a[1] else None for a in acts] == \
@@ -150,7 +176,7 @@ def test_act_te_cadence_is_limited_by_latency(d, expected_calls):
 def test_act_te_timeline_two_step_delay():
     # Calls at 0, 2, 4 ... arrive at 2, 4, 6 ...; tick t averages every buffered chunk's
     # row for t, the oldest with weight exp(0) (ACT: w_i = exp(-m i), i = 0 oldest).
-    acts = run(ACTTemporalEnsembleWrapper(StampPolicy(), delay_steps=2), 6)
+    acts = run(ACTTemporalEnsembleWrapper(StampPolicy(), delay_steps=2, timing="drop"), 6)
     assert stamps(acts[:2]) == [HOLD, HOLD]
     np.testing.assert_array_equal(acts[2, :2], [0, 2])
     np.testing.assert_array_equal(acts[3, :2], [0, 3])

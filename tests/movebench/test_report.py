@@ -29,7 +29,8 @@ def records():
             diag = {"overhead_s": [1e-5, 1e-5]}
             if wrapper == "ppc_auto":
                 diag = {"overhead_s": [1e-4, 2e-4, 3e-4, 4e-4],
-                        "resets": [{"ready_tick": 10 * i, "alpha_cap": 8.0} for i in range(4)],
+                        "resets": [{"ready_tick": 10 * i, "alpha_cap": 8.0, "policy_s": 0.002 * (i + 1)}
+                                   for i in range(4)],
                         "ppc_trace": [{"alpha": a, "nu": n, "k_exec": 10} for a, n in zip(ALPHAS[env], NU[env])]}
             if wrapper == "act_te" and env == TELEPORT and seed == 3:
                 out.append(EpisodeRecord.failed(key, "RuntimeError: solver exploded", steps=17, wrapper=diag,
@@ -120,6 +121,8 @@ def test_overhead_calls_and_violations(report):
     assert o["overhead_ms"]["median"] == pytest.approx(0.25)
     assert o["overhead_ms"]["max"] == pytest.approx(0.4)
     assert o["env_step_ms"]["mean"] == pytest.approx(4.0)
+    assert o["policy_call_ms"]["mean"] == pytest.approx(5.0) and o["policy_call_ms"]["max"] == pytest.approx(8.0)
+    assert row(report["overhead"], "open_loop")["policy_call_ms"]["n"] == 0
     calls = {r["wrapper"]: r["mean_calls"] for r in report["calls"]["rows"]}
     assert calls == {"open_loop": 20.0, "ppc_auto": 20.0, "act_te": pytest.approx((29 * 100 + 9) / 30)}
     v = {r["wrapper"]: r for r in report["violations"]["rows"]}

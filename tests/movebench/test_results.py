@@ -5,6 +5,7 @@ import json
 import random
 import re
 
+import numpy as np
 import pytest
 
 from movebench.report import build_report
@@ -13,12 +14,14 @@ from movebench.results import (
     DuplicateEpisodeError,
     EpisodeKey,
     EpisodeRecord,
+    EpisodeRecorder,
     ResultsConfigMismatch,
     ResultsFile,
     ResultsLockedError,
     code_version,
     config_hash,
     read_results,
+    run_config,
 )
 
 CONFIG = {"policy": {"name": "line", "chunk_size": 16}, "wrapper": {"name": "ppc_auto", "delay_steps": 2},
@@ -96,6 +99,16 @@ def test_killed_writer_truncated_line_is_dropped_and_redone(tmp_path):
     # The repaired file holds only complete lines (the half line is gone).
     assert all(json.loads(x) for x in killed.read_text().splitlines())
     assert build_report(read_results(killed)[1]) == build_report(read_results(full)[1])
+
+
+def test_truncated_header_is_rewritten(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_bytes(b'{"kind": "movebench-res')          # killed while writing the header
+    with ResultsFile(p, CONFIG) as f:
+        assert f.repaired_truncation and f.records == {}
+        f.append(record(0))
+    header, recs = read_results(p)
+    assert header["config_hash"] == config_hash(CONFIG) and [r.key.seed for r in recs] == [0]
 
 
 def test_config_mismatch_is_refused_naming_the_difference(tmp_path):
@@ -196,3 +209,43 @@ def test_bad_key():
         EpisodeKey("e", "p", "w", "3")
     with pytest.raises(ValueError, match="EpisodeKey.env"):
         EpisodeKey("", "p", "w", 3)
+
+
+def test_run_config_records_the_code_version():
+    cfg = run_config(policy={"name": "line"}, wrapper={"name": "open_loop", "delay_steps": 2})
+    assert cfg["policy"] == {"name": "line"} and cfg["env"] == {} and cfg["code"] == code_version()
+    assert config_hash(cfg) == config_hash(json.loads(json.dumps(cfg)))
+
+
+def test_episode_recorder_collects_a_real_rollout(tmp_path):
+    from movebench.wrappers import OpenLoopWrapper
+    from test_wrappers import LinePolicy, PointWorld
+
+    world = PointWorld(v_obj=(0.001, 0.0, 0.0))
+    w = OpenLoopWrapper(LinePolicy())
+    w.reset(0)
+    rec = EpisodeRecorder(EpisodeKey("MoveBench-MovingEasy-v1", "line", w.name, 0), keep_trajectory=True)
+    for t in range(40):
+        obs = world.snapshot(t)
+        a = w.act(obs)
+        if w.last_reset_tick == t and t > 0:
+            rec.chunk_checked({"vmax": bool(np.abs(a[:3]).max() > 0.05), "workspace": t == 12})
+        world.step(t, a)
+        rec.step(obs, a, env_step_s=0.004)
+    r = rec.finish(True, w, object="cube")  # chunk resets at ticks 2, 12, 22, 32
+    assert r.steps == 40 and r.policy_calls == w.policy_calls == 4
+    assert r.chunks_checked == 4 and r.violations == {"reachability": 0, "joint_velocity": 0, "workspace": 1,
+                                                      "vmax": 0}
+    assert len(r.extra["trajectory"]["tcp"]) == 40 and r.extra["object"] == "cube"
+    assert r.extra["target_speed_mps"] == pytest.approx(0.02)      # 1 mm/step at 20 Hz
+    assert r.min_tcp_obj_dist_m == pytest.approx(min(np.linalg.norm(np.subtract(p, o)) for p, o in
+                                                     zip(r.extra["trajectory"]["tcp"], r.extra["trajectory"]["obj"])))
+    with ResultsFile(tmp_path / "r.jsonl", CONFIG) as f:
+        f.append(r)
+        failed = EpisodeRecorder(EpisodeKey("MoveBench-Static-v1", "line", w.name, 1)).fail(ValueError("late"), w)
+        f.append(failed)
+    back = read_results(tmp_path / "r.jsonl")[1]
+    assert canon(back) == canon([r, failed])                        # sorted by key: MovingEasy < Static
+    assert back[1].error == "ValueError: late" and back[1].success is False and back[1].steps == 0
+    with pytest.raises(ValueError, match="unknown kinds"):
+        rec.chunk_checked({"collision": True})

@@ -143,6 +143,7 @@ def test_every_wrapper_acts_every_step(name, d):
     assert diag["policy_calls"] == w.policy_calls > 0
     assert diag["chunk_resets"] == len(diag["overhead_s"]) == len(diag["resets"])
     assert diag["hold_steps"] >= d  # the first chunk arrives after d steps
+    assert all(r["policy_s"] > 0.0 and r["ready_tick"] - r["issue_tick"] == d for r in diag["resets"])
     json.dumps(json_safe(diag), allow_nan=False)  # goes into the results file as is
 
 
@@ -229,7 +230,7 @@ def test_ppc_trace_and_overhead_are_recorded():
     assert {"alpha", "k_exec", "nu", "latch_m", "mode", "wall_s"} <= set(first)
     assert all(o > 0.0 for o in d["overhead_s"])
     r = d["resets"][1]
-    assert r["alpha_cap"] == 8.0 and r["stale_rows"] == 2 and r["padded_rows"] == 2
+    assert r["alpha_cap"] == 8.0 and r["stale_rows"] == 0 and r["padded_rows"] == 0
     assert r["v"] == pytest.approx([0.002, 0.0, 0.0], abs=1e-15)
     assert w.name == "ppc_auto"
 
@@ -275,6 +276,12 @@ def test_ppc_with_a_tracker_feeds_its_variance():
     assert all(r["v_var"] > 0.0 for r in resets)
     # A noisy source gets a Kalman gain below 1, hence lambda above its configured 1.
     assert all(t["kalman_gain"] < 1.0 and t["lam"] > 1.0 for t in tr if not (t["nu"] or t["grasp"]))
+
+
+def test_ppc_refuses_a_chunk_shorter_than_its_T():
+    with pytest.raises(ValueError, match=r"config.T: expected <= policy.chunk_size = 8"):
+        PPCWrapper(LinePolicy(chunk_size=8), oracle())
+    PPCWrapper(LinePolicy(chunk_size=8), oracle(), config=PPCConfig(T=8, H_eff=8))
 
 
 def test_pad_rows():

@@ -12,11 +12,12 @@ from ppc_opt import closed_form as cf
 from ppc_opt.config import PPCConfig
 
 
-def lstsq_optimum(dp, v, a, n, lam, t_fixed=None):
+def lstsq_optimum(dp, v, a, n, lam, t_fixed=None, lead=0.0):
     """Minimise the SPEC §2 cost over (t, d) by dense least squares (reference).
 
-    Residual rows: e_j = j t dp + sigma_j - (j v + j^2 a / 2), j = 1..n, and
-    sqrt(lam) d_k. With ``t_fixed`` the pace is held and only d is optimised.
+    Residual rows: e_j = j t dp + sigma_j - ((j+L) v + (j+L)^2 a / 2), j = 1..n, and
+    sqrt(lam) d_k (L = ``lead``, the latency lead). With ``t_fixed`` the pace is held
+    and only d is optimised.
     """
     a = np.zeros(3) if a is None else a
     nv = 3 * n + (0 if t_fixed is not None else 1)
@@ -25,7 +26,7 @@ def lstsq_optimum(dp, v, a, n, lam, t_fixed=None):
     for j in range(1, n + 1):
         for i in range(3):
             r = np.zeros(nv)
-            target = j * v[i] + 0.5 * j * j * a[i]
+            target = (j + lead) * v[i] + 0.5 * (j + lead) ** 2 * a[i]
             if t_fixed is None:
                 r[0] = j * dp[i]
             else:
@@ -85,18 +86,19 @@ def test_cosh_profile_limits():
     lam=st.floats(0.1, 10.0),
     dp=vec, v=vec, a=vec,
     second=st.booleans(),
+    lead=st.sampled_from([0.0, 1.0, 2.0, 3.5]),
 )
-@settings(max_examples=200, deadline=None)
-def test_exact_closed_form_equals_least_squares_optimum(n, lam, dp, v, a, second):
+@settings(max_examples=250, deadline=None)
+def test_exact_closed_form_equals_least_squares_optimum(n, lam, dp, v, a, second, lead):
     dp = 0.01 * dp + np.array([0.004, 0.0, 0.0])  # |dp| bounded away from 0
     v = 0.003 * v
     a = 0.0005 * a if second else None
-    t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam)
+    t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam, lead=lead)
     # Unconstrained: a wide chunk budget and a window pinned to n.
     cfg = PPCConfig(T=1000 * n, K=n, H_eff=n, lam=lam)
     if not 0.0 <= t_ref <= cfg.T / cfg.K - 1.0:
-        t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam, t_fixed=min(max(t_ref, 0.0), cfg.T / cfg.K - 1))
-    res = cf.solve_closed(dp, v, a, cfg)
+        t_ref, d_ref = lstsq_optimum(dp, v, a, n, lam, t_fixed=min(max(t_ref, 0.0), cfg.T / cfg.K - 1), lead=lead)
+    res = cf.solve_closed(dp, v, a, cfg, lead_steps=lead)
     assert res.n == n
     assert res.t == pytest.approx(t_ref, rel=1e-8, abs=1e-10)
     np.testing.assert_allclose(res.deltas, d_ref, rtol=1e-8, atol=1e-12)
@@ -276,20 +278,40 @@ def test_window_coefficients_reject_bad_arguments(n, lam):
     second=st.booleans(),
     lam=st.floats(0.2, 5.0),
     cap=st.sampled_from([None, 4]),
+    lead=st.sampled_from([0.0, 2.0]),
 )
 @settings(max_examples=40, deadline=None)
-def test_batch_equals_loop(B, seed, second, lam, cap):
+def test_batch_equals_loop(B, seed, second, lam, cap, lead):
     rng = np.random.default_rng(seed)
     dp = rng.normal(size=(B, 3)) * 0.01
     dp[rng.random(B) < 0.2] = 0.0
     v = rng.normal(size=(B, 3)) * 0.003
     a = rng.normal(size=(B, 3)) * 0.0005 if second else None
     cfg = PPCConfig(lam=lam)
-    alpha, n, deltas, residual = cf.solve_closed_batch(dp, v, a, cfg, kexec_cap=cap)
+    alpha, n, deltas, residual = cf.solve_closed_batch(dp, v, a, cfg, kexec_cap=cap, lead_steps=lead)
     for b in range(B):
-        r = cf.solve_closed(dp[b], v[b], None if a is None else a[b], cfg, kexec_cap=cap)
+        r = cf.solve_closed(dp[b], v[b], None if a is None else a[b], cfg, kexec_cap=cap, lead_steps=lead)
         assert alpha[b] == pytest.approx(r.alpha, rel=1e-12)
         assert n[b] == r.n
         np.testing.assert_allclose(deltas[b, : r.n], r.deltas, rtol=1e-12, atol=1e-18)
         assert not deltas[b, r.n:].any()
         np.testing.assert_allclose(residual[b], r.residual, rtol=1e-12, atol=1e-18)
+
+
+def test_lead_is_refused_for_the_paper_variant():
+    with pytest.raises(ValueError, match="lead_steps"):
+        cf.solve_closed(np.array([0.01, 0, 0]), np.array([0.001, 0, 0]), None,
+                        PPCConfig(second_order="paper"), lead_steps=2.0)
+
+
+def test_lead_compensates_the_motion_during_inference():
+    # Target 2 mm/step along the plan, chunk starting 2 steps after its observation: the
+    # pace must also recover the 4 mm the target gained during the delay.
+    dp = np.array([0.01, 0.0, 0.0])
+    v = np.array([0.002, 0.0, 0.0])
+    cfg = window_config(4)
+    plain = cf.solve_closed(dp, v, None, cfg)
+    led = cf.solve_closed(dp, v, None, cfg, lead_steps=2.0)
+    assert led.alpha > plain.alpha
+    zero = cf.solve_closed(dp, v, None, cfg, lead_steps=0.0)
+    assert zero.alpha == plain.alpha and np.array_equal(zero.deltas, plain.deltas)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 import ppc_opt
 import solvers
 from ppc_opt.closed_form import cosh_profile, solve_closed
-from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction, correct, identity
 from ppc_opt.problem import FEAS_TOL, check_constraints
 from ppc_opt.warp import warp_chunk

@@ -187,6 +187,18 @@ def test_constraint_rows_equal_margins_on_the_warped_chunk(seed, n, constant):
         np.testing.assert_allclose(cone.F @ x + cone.g, steps[k], rtol=0, atol=1e-15)
     # Bounds: s in [0, (T/K - 1)|dp|].
     assert prob.qp.lb[0] == 0.0 and prob.qp.ub[0] == pytest.approx((cfg.T / cfg.K - 1) * np.linalg.norm(dp))
+    # Any chunk: exact for an alpha that keeps every alpha*k in the same row (linear there).
+    alpha2 = alpha_ref + 1e-4
+    k = np.arange(n + 1)
+    if np.array_equal(np.floor(alpha2 * k), np.floor(alpha_ref * k)) and not constant:
+        x2 = prob.encode(alpha2, deltas)
+        steps2 = warp_xyz(xyz, alpha2, n) + deltas
+        m2 = constraint_margins(steps2, tcp, jp, cfg, ("vmax", "workspace", "joint_velocity"))
+        Ax2 = prob.qp.A @ x2
+        for name, m in m2.items():
+            rows = labels == name
+            row_margin = max((Ax2[rows] - prob.qp.u[rows]).max(), (prob.qp.l[rows] - Ax2[rows]).max())
+            assert row_margin == pytest.approx(m, abs=1e-12), name
     if constant:
         # Constant chunk: the rows are exact at every alpha.
         alpha = rng.uniform(1.0, 3.0)

@@ -177,14 +177,35 @@ def test_auto_is_closed_when_feasible_and_the_qp_when_not(backend):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_non_constant_chunk_constraints_hold_after_alpha_moves(backend):
     """The rows are linearised at the closed form's alpha; the returned chunk is checked at the QP's."""
-    rng = np.random.default_rng(5)
     T = 16
     chunk = np.zeros((T, 7))
     chunk[:, 0] = np.linspace(0.002, 0.045, T)              # accelerating plan, last rows near vmax
     dp = chunk[:2, :3].mean(axis=0)
-    v = np.array([0.006, 0.01, 0.0])                         # alpha ~ 7: deep into the fast rows
+    v = np.array([0.006, 0.01, 0.0])                         # alpha ~ 2.8: compressed into the fast rows
     cfg = PPCConfig(backend=backend, solver_time_limit_s=TEST_TIME_LIMIT_S)
     c = correct(chunk, v, dp=dp, mode="qp", config=cfg)
     assert c.status in ("ok", "projected"), (c.status, c.fallback_reason, c.solver_status)
     assert np.abs(c.chunk[:, :3]).max() <= cfg.v_max_mps * cfg.dt_s + FEAS_TOL
-    del rng
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_qp_cost_is_never_above_the_safe_fallback(seed):
+    """The QP optimises: on a constant chunk (rows exact at every alpha) its SPEC §2 cost is at
+    most that of the projected closed form, which is feasible too."""
+    from ppc_opt.problem import evaluate_cost
+
+    rng = np.random.default_rng(seed)
+    cfg, chunk, dp, v, a, tcp, J = constrained_case(rng)
+    chunk[:, :3] = dp                                        # constant chunk
+    qp = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=cfg)
+    fb_cfg = PPCConfig(**{**cfg.__dict__, "solver_time_limit_s": 1e-9})
+    fb = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=fb_cfg)
+    assert fb.mode_used == "fallback"
+    if qp.k_exec != fb.k_exec:
+        return                                               # different windows: costs not comparable
+    lam = cfg.lam
+    v_used = qp.residual + (qp.alpha - 1.0) * dp               # v after the V_max cap
+    cost_qp = evaluate_cost(dp, v_used, a, lam, qp.alpha, qp.deltas)
+    cost_fb = evaluate_cost(dp, v_used, a, lam, fb.alpha, fb.deltas)
+    assert cost_qp <= cost_fb * (1 + 1e-9) + 1e-15

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ppc_opt.closed_form import k_exec
-from ppc_opt.warp import warp_batch, warp_chunk, warp_xyz
+from ppc_opt.warp import warp_batch, warp_chunk, warp_xyz, warp_xyz_with_slope
 
 
 def reference_warp_xyz(xyz: np.ndarray, alpha: float, n: int) -> np.ndarray:
@@ -139,3 +139,21 @@ def test_batch_equals_single_exactly(seed):
         single = warp_chunk(chunks[b], float(alpha[b]), int(n[b]), deltas[b, : n[b]], T)
         assert out[b, : n[b]].tobytes() == single.tobytes(), b
         assert not out[b, n[b]:].any()
+
+
+@settings(max_examples=150, deadline=None)
+@given(alpha=st.floats(1.0, 6.0), seed=seeds)
+def test_slope_is_the_alpha_derivative(alpha, seed):
+    rng = np.random.default_rng(seed)
+    xyz = random_chunk(rng, 16)[:, :3]
+    n = k_exec(alpha, 16, 2, 10)
+    base, slope = warp_xyz_with_slope(xyz, alpha, n)
+    np.testing.assert_array_equal(base, warp_xyz(xyz, alpha, n))
+    h = 1e-7
+    k = np.arange(n + 1)
+    if not np.array_equal(np.floor((alpha + h) * k), np.floor(alpha * k)):
+        return                                              # a row boundary within h: one-sided
+    fd = (warp_xyz(xyz, alpha + h, n) - base) / h           # piecewise linear: forward difference exact
+    np.testing.assert_allclose(slope, fd, rtol=0, atol=1e-8)
+    const = np.tile(xyz[0], (16, 1))
+    np.testing.assert_allclose(warp_xyz_with_slope(const, alpha, n)[1], np.tile(xyz[0], (n, 1)), rtol=1e-12)

@@ -243,6 +243,21 @@ def test_grasp_gate_bypasses_and_resets_the_latch():
     assert out.bypass_reason is None and out.mode_used == "closed"
 
 
+def test_holding_bypasses_outside_the_grasp_radius():
+    # A held object moves with the hand (MoveBench Static after the lift: the ball's
+    # centre 40 mm from the TCP): its motion is not the target's, so no correction.
+    ppc = PPC(CFG, mode="closed")
+    chunk = _fixed_chunk()
+    tcp = np.array([0.0, 0.0, 0.1])
+    far = tcp + [0.0, 0.0, -0.04]
+    out = ppc.correct(chunk, np.array([0.0, 0.0, -0.005]), tcp=tcp, obj_pos=far, holding=True)
+    assert out.mode_used == "identity" and out.bypass_reason == "holding"
+    assert np.array_equal(out.chunk, chunk[:BARE_WINDOW])
+    assert ppc.trace[-1].grasp and ppc.latch.L == 0.0
+    out = ppc.correct(chunk, np.array([0.0, 0.0, -0.005]), tcp=tcp, obj_pos=far, holding=False)
+    assert out.bypass_reason is None and out.alpha > 1.0
+
+
 def test_grasp_and_teleport_together():
     ppc = PPC(CFG, mode="closed")
     tcp = np.zeros(3)

@@ -35,7 +35,8 @@ def unconstrained_optimum(P: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.linalg.solve(P, -q)
 
 
-def inactive_qp(rng: np.random.Generator, w: int, cond: float = 1e3) -> tuple[QPProblem, np.ndarray]:
+def inactive_qp(rng: np.random.Generator, w: int,
+                cond: float = 1e3) -> tuple[QPProblem, np.ndarray]:
     """A QP whose constraints and bounds are all strictly inactive at the optimum.
 
     Returns the problem and its exact optimum ``-P^-1 q``.
@@ -93,8 +94,10 @@ def feasible_qp(seed: int, n: int, m: int, cond: float, tight: float) -> QPProbl
     A = random_rows(rng, m, n)
     x0 = rng.standard_normal(n)
     ax = A @ x0
+    # Tight rows touch x0 on their upper side only; the lower side keeps a gap, so
+    # no row is an equality (see degenerate_qp for those).
     slack = np.where(rng.random(m) < tight, 0.0, rng.random(m))
-    l = ax - slack - np.where(rng.random(m) < 0.5, 0.0, rng.random(m))
+    l = ax - slack - 0.05 - rng.random(m)
     u = ax + slack
     l[rng.random(m) < 0.2] = -np.inf
     lb = x0 - rng.random(n)
@@ -121,3 +124,12 @@ def box_vs_cone_qp() -> QPProblem:
     cone = SecondOrderCone(F=np.eye(2), g=np.zeros(2), r=1.0, replaces="vmax")
     return QPProblem(P, q, A, -np.ones(2), np.ones(2), row_labels=("vmax", "vmax"),
                      cones=(cone,))
+
+
+def degenerate_qp(seed: int, n: int = 7, m: int = 14) -> QPProblem:
+    """``m > n`` consistent equality rows (``l == u``) through one point: feasible,
+    but its active set is linearly dependent."""
+    rng = np.random.default_rng(seed)
+    A = random_rows(rng, m, n)
+    b = A @ rng.standard_normal(n)
+    return QPProblem(random_spd(rng, n, 10.0), rng.standard_normal(n), A, b, b.copy())

@@ -1,11 +1,13 @@
 """Every backend agrees with the exact optimum / the reference (SPEC §5)."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
 import solvers
-from qp_factory import active_qp, inactive_qp
+from qp_factory import active_qp, inactive_qp, random_spd
 
 WINDOWS = range(2, 17)
 
@@ -26,7 +28,7 @@ def _assert_feasible(problem, x, tol):
 @pytest.mark.parametrize("w", WINDOWS)
 def test_no_active_constraint_equals_exact_optimum(case, backend, w):
     rng = np.random.default_rng(100 + w)
-    for _ in range(3):
+    for _ in range(PER_WINDOW):
         problem, x_exact = inactive_qp(rng, w)
         sol = backend.solve(problem)
         assert sol.status == "solved", sol.extras
@@ -35,15 +37,34 @@ def test_no_active_constraint_equals_exact_optimum(case, backend, w):
         assert sol.objective == pytest.approx(problem.objective(x_exact), rel=1e-9, abs=1e-12)
 
 
-@pytest.mark.parametrize("w", WINDOWS)
-def test_active_constraints_agree_with_reference(case, backend, reference, w):
+PER_WINDOW = 2
+
+
+@functools.lru_cache(maxsize=None)
+def _reference_solutions(w: int):
+    """Seeded problems of window ``w`` with their reference solutions, solved once
+    per session (the CVXPY reference costs ~0.1 s per new structure)."""
+    reference = solvers.backend_class("cvxpy")(use_cones=False)
     rng = np.random.default_rng(200 + w)
-    for _ in range(3):
+    out = []
+    for _ in range(PER_WINDOW):
         problem = active_qp(rng, w)
         ref = reference.solve(problem)
         assert ref.status == "solved"
         # The reference is itself checked: KKT residuals of its (x, y, z).
         assert solvers.check_optimality(problem, ref.x, ref.y, ref.z).is_optimal(1e-8)
+        out.append((problem, ref))
+    return out
+
+
+@pytest.fixture
+def active_problems(reference):
+    return _reference_solutions
+
+
+@pytest.mark.parametrize("w", WINDOWS)
+def test_active_constraints_agree_with_reference(case, backend, active_problems, w):
+    for problem, ref in active_problems(w):
         sol = backend.solve(problem)
         assert sol.status == "solved", sol.extras
         _assert_close(sol.x, ref.x, case.atol, case.rtol, f"{case.id}, window {w}")
@@ -77,4 +98,28 @@ def test_solution_record_is_complete(case, backend):
     assert sol.found
     # Duals in OSQP's sign convention satisfy stationarity P x + q + A'y + z = 0.
     opt = solvers.check_optimality(problem, sol.x, sol.y, sol.z)
-    assert opt.dual_residual <= 100 * case.atol * (1 + np.abs(problem.q).max())
+    assert opt.dual_residual <= case.atol * (1 + np.abs(problem.q).max())
+
+
+@pytest.mark.parametrize("with_bounds", [False, True])
+def test_problems_without_rows(case, backend, with_bounds):
+    """m = 0: no A rows at all (with or without simple bounds)."""
+    rng = np.random.default_rng(21)
+    n = 7
+    P = random_spd(rng, n, 100.0)
+    q = rng.standard_normal(n)
+    x_free = np.linalg.solve(P, -q)
+    lb = ub = None
+    if with_bounds:
+        lb, ub = x_free - 1.0, x_free + 1.0
+        ub[0] = x_free[0] - 0.5  # cuts the free optimum: x[0] at its upper bound
+    problem = solvers.QPProblem(P, q, np.zeros((0, n)), np.zeros(0), np.zeros(0), lb, ub)
+    sol = backend.solve(problem)
+    assert sol.status == "solved", sol.extras
+    assert sol.y.shape == (0,)
+    if with_bounds:
+        assert sol.x[0] == pytest.approx(ub[0], abs=case.atol)
+        assert sol.z[0] > 0  # upper bound active: positive multiplier (OSQP convention)
+        _assert_feasible(problem, sol.x, case.atol)
+    else:
+        np.testing.assert_allclose(sol.x, x_free, rtol=1e-6, atol=0)

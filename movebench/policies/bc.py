@@ -1,0 +1,518 @@
+"""The learned chunk policy: behaviour cloning of the MoveBench oracle (SPEC §7).
+
+A small state-input model standing in for the fine-tuned foundation policies: it
+reads one :class:`~movebench.policies.base.Snapshot` (no history) and returns a
+``(chunk_size, 7)`` chunk of future actions, trained by :mod:`movebench.train` on the
+oracle demonstrations of :mod:`movebench.demos`.
+
+Model (docs/learned_policy.md has the reasons)
+    A conditional VAE over chunks in the way ACT (Zhao et al., 2023) uses one, with
+    MLPs instead of transformers so that it trains on a laptop CPU in minutes:
+    the encoder ``q(z | features, chunk)`` exists only for training; the decoder maps
+    ``(features, z)`` to the chunk. :meth:`BCChunkPolicy.predict_chunk` decodes the
+    prior mean ``z = 0`` (deterministic); :meth:`BCChunkPolicy.sample_chunks` draws
+    ``z ~ N(0, I)`` with the caller's generator, so Bidirectional Decoding
+    (:mod:`movebench.wrappers.bid`) has distinct, coherent candidates.
+
+Inputs (:func:`features`)
+    Computed from :meth:`Snapshot.state_vector` and the instruction, then normalised
+    with the training set's mean and standard deviation. The object position
+    relative to the TCP comes first; orientations enter as continuous encodings
+    (rotation-matrix entries, sines and cosines of yaw multiples) because the TCP's
+    top-down axis-angle sits at |angle| ~ pi, where the vector flips sign. By default
+    the object's *reported velocity is not an input*: a single-frame policy (a VLA
+    looking at one image) cannot observe the target's motion, and the snapshot's
+    velocity is a simulator privilege read only by PPC's nu_t gate. The object
+    identity (one-hot, from the instruction) is an input: a VLA reads the
+    instruction too, and the grasp yaw depends on the object's shape.
+
+Outputs
+    Translation and rotation columns are predicted in normalised units (training-set
+    mean and std per column) and mapped back to m/step and rad/step; the gripper
+    column goes through ``tanh``, so it is bounded to [-1, 1] by construction.
+
+Checkpoints (:meth:`BCChunkPolicy.save`, :meth:`BCChunkPolicy.load`)
+    A folder with ``model.pt`` (a plain ``state_dict`` of tensors, read back with
+    ``torch.load(weights_only=True)``: nothing is ever unpickled beyond tensors) and
+    ``policy.json`` (format version, :class:`BCConfig`, normalisation statistics and
+    free-form training metadata). Loading validates every tensor's name and shape
+    and the statistics' lengths against the config and refuses a mismatch with
+    :class:`CheckpointError`.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from movebench.policies.base import ACTION_DIM, STATE_DIM, STATE_LAYOUT, Snapshot, check_chunk
+
+#: ``policy.json``'s ``format`` value this module writes and reads.
+CHECKPOINT_FORMAT = "movebench-bc-v1"
+WEIGHTS_FILE = "model.pt"
+META_FILE = "policy.json"
+
+#: Columns of an action row predicted in normalised units (xyz, axis-angle); the
+#: gripper column (index 6) is bounded by tanh instead.
+MOTION_DIM = 6
+GRIPPER_COL = 6
+
+
+class CheckpointError(ValueError):
+    """A policy checkpoint is missing, corrupt, or does not match its config."""
+
+
+# --------------------------------------------------------------------- config
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Architecture and input choices of :class:`ChunkCVAE` (saved in ``policy.json``).
+
+    Attributes
+    ----------
+    chunk_size : int
+        ``T_policy``: rows per predicted chunk (SPEC §2 default 16).
+    hidden_dim : int
+        Width of every hidden layer.
+    decoder_layers : int
+        Hidden layers of the decoder (the encoder has two).
+    latent_dim : int
+        Size of the CVAE latent ``z`` (>= 1).
+    use_velocity : bool
+        Feed the object's reported velocity (m/s) to the model. Off by default: a
+        single-frame policy does not observe target motion (module docstring).
+    use_instruction : bool
+        Feed the object identity (one-hot over ``movebench.objects.OBJECTS``, parsed
+        from ``Snapshot.instruction``).
+    """
+
+    chunk_size: int = 16
+    hidden_dim: int = 512
+    decoder_layers: int = 3
+    latent_dim: int = 8
+    use_velocity: bool = False
+    use_instruction: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("chunk_size", "hidden_dim", "decoder_layers", "latent_dim"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"BCConfig.{name}: expected an int >= 1, got {v!r}")
+        for name in ("use_velocity", "use_instruction"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"BCConfig.{name}: expected a bool, got {getattr(self, name)!r}")
+
+    @property
+    def feature_dim(self) -> int:
+        """Length of :func:`features`' rows for this config."""
+        return len(feature_names(self))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "BCConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise CheckpointError(f"policy.json config: unknown keys {sorted(unknown)} (expected {sorted(known)})")
+        return cls(**d)
+
+
+# ------------------------------------------------------------------- features
+
+def _object_names() -> tuple[str, ...]:
+    from movebench.objects import OBJECTS
+
+    return tuple(spec.name for spec in OBJECTS)
+
+
+def _instructions() -> dict[str, int]:
+    from movebench.objects import OBJECTS, instruction
+
+    return {instruction(spec): i for i, spec in enumerate(OBJECTS)}
+
+
+def object_index_of(instruction: str) -> int:
+    """Index into ``movebench.objects.OBJECTS`` of ``"Pick up the {name}."``.
+
+    Raises
+    ------
+    ValueError
+        The instruction names no MoveBench object.
+    """
+    table = _instructions()
+    if instruction not in table:
+        raise ValueError(f"instruction: expected one of {sorted(table)}, got {instruction!r}")
+    return table[instruction]
+
+
+_BASE_FEATURES = (
+    ["obj_rel_tcp_x_m", "obj_rel_tcp_y_m", "obj_rel_tcp_z_m", "obj_rel_tcp_xy_dist_m"]
+    + ["tcp_x_m", "tcp_y_m", "tcp_z_m"]
+    + [f"tcp_R{i}{j}" for i in range(3) for j in range(3)]
+    + ["gripper_width_m"]
+    + [f"q{i}_rad" for i in range(1, 7)]
+    + ["obj_x_m", "obj_y_m", "obj_z_m"]
+    + ["obj_qw", "obj_qx", "obj_qy", "obj_qz"]
+    + [f"{f}({k}*obj_yaw)" for k in (1, 2, 4) for f in ("sin", "cos")]
+    + [f"{f}({k}*(obj_yaw-jaw_yaw))" for k in (2, 4) for f in ("sin", "cos")]
+)
+
+
+def feature_names(config: BCConfig) -> list[str]:
+    """Names of the columns :func:`features` returns, in order."""
+    names = list(_BASE_FEATURES)
+    if config.use_velocity:
+        names += ["obj_vx_mps", "obj_vy_mps", "obj_vz_mps"]
+    if config.use_instruction:
+        names += [f"object={n}" for n in _object_names()]
+    return names
+
+
+def axis_angle_to_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula: ``(N, 3)`` rotation vectors (rad) -> ``(N, 3, 3)`` matrices."""
+    rotvec = np.asarray(rotvec, dtype=float).reshape(-1, 3)
+    angle = np.linalg.norm(rotvec, axis=1)
+    safe = np.where(angle > 1e-12, angle, 1.0)
+    k = rotvec / safe[:, None]
+    K = np.zeros((len(k), 3, 3))
+    K[:, 0, 1], K[:, 0, 2] = -k[:, 2], k[:, 1]
+    K[:, 1, 0], K[:, 1, 2] = k[:, 2], -k[:, 0]
+    K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    R = np.eye(3)[None] + s * K + (1 - c) * (K @ K)
+    R[angle <= 1e-12] = np.eye(3)
+    return R
+
+
+def features(states: np.ndarray, object_index: np.ndarray | None, config: BCConfig) -> np.ndarray:
+    """Model inputs (before normalisation) from state vectors.
+
+    Parameters
+    ----------
+    states : (N, 26) array
+        :meth:`Snapshot.state_vector` rows (layout :data:`STATE_LAYOUT`).
+    object_index : (N,) int array or None
+        Object identity per row (index into ``movebench.objects.OBJECTS``); needed
+        when ``config.use_instruction``.
+    config : BCConfig
+
+    Returns
+    -------
+    (N, config.feature_dim) float64 array, columns named by :func:`feature_names`.
+    """
+    s = np.asarray(states, dtype=float)
+    if s.ndim != 2 or s.shape[1] != STATE_DIM:
+        raise ValueError(f"states: expected shape (N, {STATE_DIM}) (Snapshot.state_vector rows), got {s.shape}")
+    n = len(s)
+    rel = s[:, STATE_LAYOUT["obj_rel_tcp_m"]]
+    R = axis_angle_to_matrix(s[:, STATE_LAYOUT["tcp_axis_angle_rad"]])
+    q = s[:, STATE_LAYOUT["obj_quat_wxyz"]]
+    q = q * np.where(q[:, :1] < 0, -1.0, 1.0)  # q and -q are one rotation
+    w, x, y, z = q.T
+    obj_yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    jaw_yaw = np.arctan2(R[:, 1, 1], R[:, 0, 1])  # TCP y axis = jaw closing axis (movebench.oracle)
+    cols = [
+        rel, np.linalg.norm(rel[:, :2], axis=1, keepdims=True),
+        s[:, STATE_LAYOUT["tcp_pos_m"]], R.reshape(n, 9),
+        s[:, STATE_LAYOUT["gripper_width_m"]], s[:, STATE_LAYOUT["qpos_rad"]],
+        s[:, STATE_LAYOUT["obj_pos_m"]], q,
+    ]
+    cols += [f(k * obj_yaw)[:, None] for k in (1, 2, 4) for f in (np.sin, np.cos)]
+    cols += [f(k * (obj_yaw - jaw_yaw))[:, None] for k in (2, 4) for f in (np.sin, np.cos)]
+    if config.use_velocity:
+        cols.append(s[:, STATE_LAYOUT["obj_vel_reported_mps"]])
+    if config.use_instruction:
+        if object_index is None:
+            raise ValueError("object_index: required when config.use_instruction is True")
+        idx = np.asarray(object_index).reshape(-1)
+        n_obj = len(_object_names())
+        if idx.shape != (n,) or np.any(idx < 0) or np.any(idx >= n_obj):
+            raise ValueError(f"object_index: expected ({n},) ints in [0, {n_obj}), got {idx!r}")
+        cols.append(np.eye(n_obj)[idx.astype(int)])
+    return np.concatenate(cols, axis=1)
+
+
+# -------------------------------------------------------------- normalisation
+
+@dataclass(frozen=True)
+class NormStats:
+    """Training-set statistics: inputs and the motion columns of the targets.
+
+    Attributes
+    ----------
+    feature_mean, feature_std : (F,) arrays
+        Per-feature mean and std (std floored: a constant column gets std 1).
+    action_mean, action_std : (6,) arrays
+        Per-column mean and std of the xyz (m/step) and axis-angle (rad/step)
+        columns over all chunk rows.
+    """
+
+    feature_mean: np.ndarray
+    feature_std: np.ndarray
+    action_mean: np.ndarray
+    action_std: np.ndarray
+
+    @staticmethod
+    def _floored(std: np.ndarray, floor: float) -> np.ndarray:
+        return np.where(std > floor, std, 1.0)
+
+    @classmethod
+    def fit(cls, feats: np.ndarray, chunks: np.ndarray) -> "NormStats":
+        """Statistics of ``feats`` ``(N, F)`` and ``chunks`` ``(N, T, 7)``."""
+        motion = np.asarray(chunks)[..., :MOTION_DIM].reshape(-1, MOTION_DIM)
+        return cls(feature_mean=feats.mean(0), feature_std=cls._floored(feats.std(0), 1e-6),
+                   action_mean=motion.mean(0), action_std=cls._floored(motion.std(0), 1e-6))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {k: np.asarray(v, dtype=float).tolist() for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], feature_dim: int) -> "NormStats":
+        want = {"feature_mean": feature_dim, "feature_std": feature_dim,
+                "action_mean": MOTION_DIM, "action_std": MOTION_DIM}
+        out = {}
+        for key, n in want.items():
+            if key not in d:
+                raise CheckpointError(f"policy.json stats: missing {key!r}")
+            a = np.asarray(d[key], dtype=float)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                raise CheckpointError(f"policy.json stats.{key}: expected ({n},) finite values, got shape {a.shape}")
+            if key.endswith("std") and np.any(a <= 0):
+                raise CheckpointError(f"policy.json stats.{key}: expected positive values")
+            out[key] = a
+        return cls(**out)
+
+
+# ---------------------------------------------------------------------- model
+
+def _mlp(d_in: int, width: int, layers: int, d_out: int) -> nn.Sequential:
+    mods: list[nn.Module] = []
+    d = d_in
+    for _ in range(layers):
+        mods += [nn.Linear(d, width), nn.LayerNorm(width), nn.SiLU()]
+        d = width
+    mods.append(nn.Linear(d, d_out))
+    return nn.Sequential(*mods)
+
+
+class ChunkCVAE(nn.Module):
+    """Conditional VAE over action chunks (normalised features in, chunk out).
+
+    ``decode(f, z)`` returns ``(B, T, 7)``: columns 0..5 in normalised units,
+    column 6 the gripper in (-1, 1).
+    """
+
+    def __init__(self, config: BCConfig, feature_dim: int) -> None:
+        super().__init__()
+        self.config = config
+        T, Z, H = config.chunk_size, config.latent_dim, config.hidden_dim
+        self.encoder = _mlp(feature_dim + T * ACTION_DIM, H // 2, 2, 2 * Z)
+        self.decoder = _mlp(feature_dim + Z, H, config.decoder_layers, T * ACTION_DIM)
+
+    def encode(self, f: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior ``(mu, logvar)``, each ``(B, Z)``, of ``target`` ``(B, T, 7)``."""
+        h = self.encoder(torch.cat([f, target.flatten(1)], dim=1))
+        mu, logvar = h.chunk(2, dim=1)
+        return mu, logvar.clamp(-10.0, 4.0)
+
+    def decode(self, f: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        out = self.decoder(torch.cat([f, z], dim=1)).view(-1, self.config.chunk_size, ACTION_DIM)
+        return torch.cat([out[..., :MOTION_DIM], torch.tanh(out[..., GRIPPER_COL:])], dim=-1)
+
+
+# --------------------------------------------------------------------- policy
+
+class BCChunkPolicy:
+    """A trained :class:`ChunkCVAE` behind the :class:`~movebench.policies.base.ChunkPolicy` protocol.
+
+    Parameters
+    ----------
+    model : ChunkCVAE
+    stats : NormStats
+    metadata : mapping, optional
+        Free-form JSON-safe training record saved with the checkpoint.
+
+    Attributes
+    ----------
+    chunk_size : int
+        Rows per chunk (``config.chunk_size``).
+    """
+
+    def __init__(self, model: ChunkCVAE, stats: NormStats, metadata: Mapping[str, Any] | None = None) -> None:
+        self.model = model.eval()
+        self.config: BCConfig = model.config
+        self.stats = stats
+        self.metadata = dict(metadata or {})
+        self.chunk_size = self.config.chunk_size
+        self._f_mean = torch.as_tensor(stats.feature_mean, dtype=torch.float32)
+        self._f_std = torch.as_tensor(stats.feature_std, dtype=torch.float32)
+        self._a_mean = stats.action_mean.astype(float)
+        self._a_std = stats.action_std.astype(float)
+
+    # ------------------------------------------------------------ protocol
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the policy is memoryless, and sampling takes the caller's rng."""
+
+    def predict_chunk(self, obs: Snapshot) -> np.ndarray:
+        """Deterministic chunk ``(chunk_size, 7)`` for ``obs``: the decoder at ``z = 0``."""
+        f = self._features(obs)
+        z = torch.zeros(1, self.config.latent_dim)
+        return check_chunk(self._decode(f, z)[0], self.chunk_size, "BCChunkPolicy")
+
+    def sample_chunks(self, obs: Snapshot, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` chunks ``(n, chunk_size, 7)`` decoded from ``z ~ N(0, I)`` drawn with ``rng``."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n: expected an int >= 1 (number of chunks), got {n!r}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+        f = self._features(obs).expand(int(n), -1)
+        z = torch.as_tensor(rng.standard_normal((int(n), self.config.latent_dim)), dtype=torch.float32)
+        return self._decode(f, z)
+
+    # ------------------------------------------------------------- helpers
+
+    def _features(self, obs: Snapshot) -> torch.Tensor:
+        if not isinstance(obs, Snapshot):
+            raise ValueError(f"obs: expected a movebench.policies.Snapshot, got {type(obs).__name__}")
+        idx = np.array([object_index_of(obs.instruction)]) if self.config.use_instruction else None
+        f = torch.as_tensor(features(obs.state_vector()[None], idx, self.config), dtype=torch.float32)
+        return (f - self._f_mean) / self._f_std
+
+    @torch.no_grad()
+    def _decode(self, f: torch.Tensor, z: torch.Tensor) -> np.ndarray:
+        out = self.model.decode(f, z).double().numpy()
+        out[..., :MOTION_DIM] = out[..., :MOTION_DIM] * self._a_std + self._a_mean
+        return out
+
+    # ---------------------------------------------------------- checkpoint
+
+    def save(self, folder: str | Path) -> Path:
+        """Write ``model.pt`` and ``policy.json`` into ``folder`` (created); return it."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        torch.save(state, folder / WEIGHTS_FILE)
+        meta = {"format": CHECKPOINT_FORMAT, "config": asdict(self.config),
+                "feature_names": feature_names(self.config), "stats": self.stats.to_dict(),
+                "metadata": self.metadata}
+        (folder / META_FILE).write_text(json.dumps(meta, indent=1))
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "BCChunkPolicy":
+        """Read a checkpoint written by :meth:`save`.
+
+        Raises
+        ------
+        CheckpointError
+            Missing files, unreadable JSON or weights, wrong format version,
+            unknown config keys, statistics of the wrong length, or a weight tensor
+            whose name or shape differs from what the config builds.
+        """
+        folder = Path(folder)
+        meta_path, weights_path = folder / META_FILE, folder / WEIGHTS_FILE
+        for p in (meta_path, weights_path):
+            if not p.is_file():
+                raise CheckpointError(f"policy checkpoint {folder}: missing {p.name}")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise CheckpointError(f"{meta_path}: not valid JSON ({e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+            got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+            raise CheckpointError(f"{meta_path}: expected format {CHECKPOINT_FORMAT!r}, got {got!r}")
+        try:
+            config = BCConfig.from_dict(meta.get("config", {}))
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{meta_path}: bad config ({e})") from None
+        if meta.get("feature_names") != feature_names(config):
+            raise CheckpointError(f"{meta_path}: feature_names differ from this code's features for the config "
+                                  f"(checkpoint from another feature version?)")
+        stats = NormStats.from_dict(meta.get("stats", {}), config.feature_dim)
+        model = ChunkCVAE(config, config.feature_dim)
+        try:
+            state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        except Exception as e:  # torch raises several types for corrupt / unsafe files
+            raise CheckpointError(f"{weights_path}: unreadable weights ({type(e).__name__}: {e})") from None
+        _check_state(state, model.state_dict(), weights_path)
+        model.load_state_dict(state)
+        return cls(model, stats, meta.get("metadata"))
+
+
+def _check_state(state: Any, expected: Mapping[str, torch.Tensor], where: Path) -> None:
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"{where}: expected a state_dict of tensors")
+    missing = sorted(set(expected) - set(state))
+    extra = sorted(set(state) - set(expected))
+    if missing or extra:
+        raise CheckpointError(f"{where}: tensors do not match the config: missing {missing}, unexpected {extra}")
+    for k, ref in expected.items():
+        if tuple(state[k].shape) != tuple(ref.shape):
+            raise CheckpointError(f"{where}: tensor {k!r} has shape {tuple(state[k].shape)}, "
+                                  f"the config builds {tuple(ref.shape)}")
+        if not torch.all(torch.isfinite(state[k])):
+            raise CheckpointError(f"{where}: tensor {k!r} has non-finite values")
+
+
+# ---------------------------------------------------------- env -> snapshot
+
+def state_vectors_from_obs(obs: Mapping[str, Any]) -> np.ndarray:
+    """:meth:`Snapshot.state_vector` rows ``(N, 26)`` from a ``state_dict`` observation.
+
+    ``obs`` is a MoveBench observation in ``obs_mode="state_dict"`` (the env's
+    ``reset``/``step`` output, batch first) or the ``obs`` group of a recorded
+    trajectory (``N`` ticks): ``agent/qpos`` ``(N, 8)`` (joints 1-6, fingers),
+    ``extra/proprio`` ``(N, 7)`` (TCP xyz m, axis-angle rad, gripper width m),
+    ``extra/obj_pose`` ``(N, 7)`` (xyz m, quaternion wxyz), ``extra/obj_linear_velocity``
+    ``(N, 3)`` (m/s).
+    """
+    def get(group: str, key: str, n: int) -> np.ndarray:
+        try:
+            x = obs[group][key]
+        except (KeyError, TypeError):
+            raise ValueError(f"obs: expected entry {group}/{key} of a state_dict observation "
+                             f"(make the env with obs_mode='state_dict')") from None
+        a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+        a = a.astype(float).reshape(-1, a.shape[-1])
+        if a.shape[1] < n:
+            raise ValueError(f"obs[{group!r}][{key!r}]: expected at least {n} columns, got shape {a.shape}")
+        return a
+
+    proprio = get("extra", "proprio", 7)
+    qpos = get("agent", "qpos", 6)[:, :6]
+    pose = get("extra", "obj_pose", 7)
+    vel = get("extra", "obj_linear_velocity", 3)
+    tcp, obj = proprio[:, :3], pose[:, :3]
+    return np.concatenate([tcp, proprio[:, 3:6], proprio[:, 6:7], qpos, obj, pose[:, 3:7], vel, obj - tcp], axis=1)
+
+
+def snapshot_from_obs(obs: Mapping[str, Any], tick: int, instruction: str = "") -> Snapshot:
+    """The :class:`Snapshot` of one env from its ``state_dict`` observation.
+
+    The same mapping (:func:`state_vectors_from_obs`) builds the training inputs
+    from recorded demonstrations, so a policy sees identical features in training
+    and in closed loop. ``instruction`` is ``env.unwrapped.instruction``.
+    """
+    s = state_vectors_from_obs(obs)[0]
+    L = STATE_LAYOUT
+    return Snapshot(tick=tick, tcp_pos_m=s[L["tcp_pos_m"]], tcp_axis_angle_rad=s[L["tcp_axis_angle_rad"]],
+                    gripper_width_m=max(0.0, float(s[L["gripper_width_m"]][0])), qpos_rad=s[L["qpos_rad"]],
+                    obj_pos_m=s[L["obj_pos_m"]], obj_quat_wxyz=s[L["obj_quat_wxyz"]],
+                    obj_vel_reported_mps=s[L["obj_vel_reported_mps"]], instruction=instruction)
+
+
+def param_count(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return int(sum(p.numel() for p in model.parameters() if p.requires_grad))
+
+
+__all__ = [
+    "BCChunkPolicy", "BCConfig", "CHECKPOINT_FORMAT", "CheckpointError", "ChunkCVAE", "NormStats",
+    "axis_angle_to_matrix", "feature_names", "features", "object_index_of", "param_count",
+    "snapshot_from_obs", "state_vectors_from_obs",
+]

@@ -1,0 +1,377 @@
+"""The evaluation runner: chunk policy x execution wrapper x MoveBench env x seeds (SPEC §7).
+
+One *run* evaluates one policy under one or more wrappers on a list of environments,
+``trials`` seeds each (protocol: seeds ``seed_offset + 0..trials-1``, 200 steps). Every
+(policy, wrapper) pair writes its own append-only results file
+(:class:`movebench.results.ResultsFile`) in the output folder, one line per finished
+episode, so an interrupted run resumes by episode key and loses nothing; the report is
+built from all files in the folder (:mod:`movebench.report`).
+
+Per episode (:func:`run_episode`): reset the env and the wrapper with the seed; every
+tick build a :class:`~movebench.policies.base.Snapshot`, ask the wrapper for the action,
+step the env. Each *executed chunk* (the actions between two chunk resets of the
+wrapper) is checked with Pinocchio for xArm6 reachability and joint-velocity limits,
+and against the workspace box and V_max (counts in the record). An exception inside an
+episode is recorded (counted as a failure) and the run goes on.
+
+Parallel workers are processes (ManiSkill's CPU backend runs one env per process);
+each episode depends only on its key, so results are identical for any worker count.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from movebench.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, ResultsFile, run_config
+
+DT_S = 0.05
+MAX_STEPS = 200
+
+
+# --------------------------------------------------------------------------- specs
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """What one ``movebench eval`` run evaluates.
+
+    Attributes
+    ----------
+    policy : str
+        ``"scripted"`` (the embedded dynamics-blind planner), ``"bc:PATH"`` (a learned
+        chunk policy checkpoint) or ``"lerobot:PATH"`` (a local LeRobot checkpoint).
+    wrappers : tuple of str
+        Names from :data:`movebench.wrappers.WRAPPER_NAMES`.
+    envs : tuple of str
+        MoveBench env ids.
+    trials : int
+        Seeds per env.
+    seed_offset : int
+        First seed (protocol: 0; demonstrations use disjoint seeds).
+    delay_steps : int
+        Inference latency d (env steps) for every wrapper.
+    velocity : str
+        PPC's velocity source: ``"oracle"``, ``"oracle:sigma_v=0.1,sigma_theta_deg=10"``
+        or ``"tracker:sigma_p_m=0.002"`` (keyword arguments of
+        :class:`movebench.velocity.OracleVelocity` / ``TrackerVelocity``).
+    max_steps : int
+        Env steps per episode.
+    keep_trajectory : bool
+        Store TCP and object positions per step (for the trajectory plots).
+    """
+
+    policy: str = "scripted"
+    wrappers: tuple[str, ...] = ("open_loop", "ppc_auto")
+    envs: tuple[str, ...] = ()
+    trials: int = 100
+    seed_offset: int = 0
+    delay_steps: int = 2
+    velocity: str = "oracle"
+    max_steps: int = MAX_STEPS
+    keep_trajectory: bool = True
+
+    def __post_init__(self) -> None:
+        from movebench.wrappers import WRAPPER_NAMES
+
+        for w in self.wrappers:
+            if w not in WRAPPER_NAMES:
+                raise ValueError(f"wrappers: {w!r} is not one of {WRAPPER_NAMES}")
+        if self.trials < 1:
+            raise ValueError(f"trials: expected an int >= 1, got {self.trials}")
+        if self.delay_steps < 0:
+            raise ValueError(f"delay_steps: expected an int >= 0 (env steps), got {self.delay_steps}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
+        parse_velocity(self.velocity)  # validates
+
+    def keys(self, wrapper: str) -> list[EpisodeKey]:
+        pname = policy_name(self.policy)
+        return [EpisodeKey(env, pname, wrapper, self.seed_offset + i) for env in self.envs for i in range(self.trials)]
+
+
+def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
+    """``"oracle"`` / ``"oracle:sigma_v=0.1"`` / ``"tracker:sigma_p_m=0.002"`` -> (kind, kwargs)."""
+    kind, _, rest = spec.partition(":")
+    if kind not in ("oracle", "tracker"):
+        raise ValueError(f"velocity: expected 'oracle[:k=v,...]' or 'tracker[:k=v,...]', got {spec!r}")
+    kwargs: dict[str, float] = {}
+    for item in filter(None, rest.split(",")):
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise ValueError(f"velocity: expected key=value pairs after ':', got {item!r} in {spec!r}")
+        kwargs[k.strip()] = float(v)
+    return kind, kwargs
+
+
+def make_velocity(spec: str):
+    from movebench.velocity import OracleVelocity, TrackerVelocity
+
+    kind, kwargs = parse_velocity(spec)
+    return OracleVelocity(**kwargs) if kind == "oracle" else TrackerVelocity(**kwargs)
+
+
+def policy_name(spec: str) -> str:
+    """Short name of a policy spec used in episode keys (``scripted``, ``bc:<dir name>``)."""
+    kind, _, path = spec.partition(":")
+    return kind if not path else f"{kind}:{Path(path).name}"
+
+
+def make_policy(spec: str):
+    """Build the chunk policy named by ``spec`` (see :attr:`EvalSpec.policy`)."""
+    kind, _, path = spec.partition(":")
+    if kind == "scripted" and not path:
+        from movebench.policies.scripted import ScriptedChunkPolicy
+
+        return ScriptedChunkPolicy()
+    if kind == "bc" and path:
+        from movebench.policies.bc import BCChunkPolicy
+
+        return BCChunkPolicy.load(path)
+    if kind == "lerobot" and path:
+        from movebench.policies.lerobot_ import LeRobotChunkPolicy
+
+        return LeRobotChunkPolicy.from_pretrained(path)
+    raise ValueError(f"policy: expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
+
+
+def policy_config(spec: str, policy: Any) -> dict[str, Any]:
+    cfg: dict[str, Any] = {"spec": spec, "chunk_size": int(policy.chunk_size)}
+    if hasattr(policy, "config") and hasattr(policy.config, "__dataclass_fields__"):
+        cfg["config"] = asdict(policy.config)
+    if hasattr(policy, "checkpoint_sha256"):
+        cfg["checkpoint_sha256"] = policy.checkpoint_sha256
+    return cfg
+
+
+# --------------------------------------------------------------------------- episode
+
+
+@dataclass
+class ChunkChecker:
+    """Checks of one executed chunk against the xArm6 and the operator's limits (SPEC §5, §6).
+
+    ``reachability``: Pinocchio IK along the commanded TCP waypoints within joint
+    limits; ``joint_velocity``: ``|J_pos^+(q) u_k| <= qdot_max dt``; ``workspace``:
+    every commanded waypoint in the PPC workspace box; ``vmax``: every step's
+    translation within ``V_max dt`` per axis (the QP's box model).
+    """
+
+    kin: Any
+    workspace_lo_m: np.ndarray = field(default_factory=lambda: np.array([-0.4, -0.4, 0.0]))
+    workspace_hi_m: np.ndarray = field(default_factory=lambda: np.array([0.4, 0.4, 0.3]))
+    v_max_mps: float = 1.0
+    dt_s: float = DT_S
+    tol_m: float = 1e-9
+
+    def check(self, q0: np.ndarray, tcp0: np.ndarray, actions: np.ndarray) -> dict[str, bool]:
+        xyz = actions[:, :3]
+        waypoints = tcp0 + np.cumsum(xyz, axis=0)
+        reach = self.kin.check_reachable(q0, waypoints)
+        jv = self.kin.check_joint_velocity(q0, xyz, dt_s=self.dt_s)
+        ws_ok = bool(np.all(waypoints >= self.workspace_lo_m - self.tol_m)
+                     and np.all(waypoints <= self.workspace_hi_m + self.tol_m))
+        vmax_ok = bool(np.all(np.abs(xyz) <= self.v_max_mps * self.dt_s + self.tol_m))
+        return {"reachability": not reach.ok, "joint_velocity": not jv.ok,
+                "workspace": not ws_ok, "vmax": not vmax_ok}
+
+
+def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, *,
+                max_steps: int = MAX_STEPS, keep_trajectory: bool = False) -> EpisodeRecord:
+    """Run one episode; never raises for an error inside the episode (it is recorded)."""
+    from movebench.snapshot import snapshot_from_env
+
+    rec = EpisodeRecorder(key, keep_trajectory=keep_trajectory)
+    seg: list[np.ndarray] = []
+    seg_q = seg_tcp = None
+    last_reset = None
+    success = False
+    info: dict = {}
+
+    def close_segment() -> None:
+        if seg:
+            rec.chunk_checked(checker.check(seg_q, seg_tcp, np.array(seg)))
+            seg.clear()
+
+    try:
+        env.reset(seed=key.seed)
+        wrapper.reset(key.seed)
+        for tick in range(max_steps):
+            snap = snapshot_from_env(env, tick)
+            action = wrapper.act(snap)
+            if wrapper.last_reset_tick != last_reset:  # a chunk reset happened at this tick
+                close_segment()
+                last_reset = wrapper.last_reset_tick
+                seg_q, seg_tcp = snap.qpos_rad, snap.tcp_pos_m
+            if seg_q is not None:
+                seg.append(action)
+            t0 = time.perf_counter()
+            _, _, terminated, truncated, info = env.step(action.astype(np.float32)[None])
+            rec.step(snap, action, time.perf_counter() - t0)
+            success = bool(info["success"][0])
+            if success or bool(terminated[0]) or bool(truncated[0]):
+                break
+        close_segment()
+        e = env.unwrapped
+        extra = {"object": e.object_spec.name,
+                 "reflections": int(info["reflections"][0]) if "reflections" in info else 0,
+                 "teleports": int(info["teleports"][0]) if "teleports" in info else 0}
+        return rec.finish(success, wrapper, **extra)
+    except Exception as exc:  # recorded, the run goes on (SPEC §7)
+        return rec.fail(exc, wrapper)
+
+
+# --------------------------------------------------------------------------- workers
+
+
+class _Worker:
+    """Per-process state: one env per env id, the policy, a Pinocchio model, wrappers."""
+
+    def __init__(self, spec: EvalSpec) -> None:
+        self.spec = spec
+        self.envs: dict[str, Any] = {}
+        self.policy = make_policy(spec.policy)
+        from movebench.kinematics import XArm6Kinematics
+
+        self.kin = XArm6Kinematics()
+        self.checker = ChunkChecker(self.kin)
+        self.wrappers: dict[str, Any] = {}
+
+    def env(self, env_id: str):
+        if env_id not in self.envs:
+            import gymnasium as gym
+
+            import movebench  # noqa: F401  (registers the envs)
+
+            self.envs[env_id] = gym.make(env_id, obs_mode="state_dict", render_backend="cpu",
+                                         max_episode_steps=self.spec.max_steps)
+        return self.envs[env_id]
+
+    def wrapper(self, name: str):
+        if name not in self.wrappers:
+            self.wrappers[name] = build_wrapper(name, self.policy, self.spec, self.kin)
+        return self.wrappers[name]
+
+    def run(self, key: EpisodeKey) -> EpisodeRecord:
+        return run_episode(self.env(key.env), self.wrapper(key.wrapper), key, self.checker,
+                           max_steps=self.spec.max_steps, keep_trajectory=self.spec.keep_trajectory)
+
+
+def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
+    """The wrapper ``name`` around ``policy`` with the run's latency and velocity source."""
+    from movebench.wrappers import make_wrapper
+
+    kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps}
+    if name.startswith("ppc_"):
+        kwargs["velocity"] = make_velocity(spec.velocity)
+        kwargs["jacobian_fn"] = kin.jacobian_pos
+    return make_wrapper(name, policy, **kwargs)
+
+
+_WORKER: _Worker | None = None
+
+
+def _init_worker(spec: EvalSpec) -> None:
+    global _WORKER
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _WORKER = _Worker(spec)
+
+
+def _run_key(key: EpisodeKey) -> EpisodeRecord:
+    assert _WORKER is not None  # set by the pool initializer (internal invariant)
+    return _WORKER.run(key)
+
+
+# --------------------------------------------------------------------------- run
+
+
+def results_path(out_dir: Path, spec: EvalSpec, wrapper: str) -> Path:
+    safe = policy_name(spec.policy).replace(":", "_").replace(os.sep, "_")
+    return out_dir / f"{safe}__{wrapper}.jsonl"
+
+
+def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1,
+             progress: bool = True, on_record: Callable[[EpisodeRecord], None] | None = None) -> list[EpisodeRecord]:
+    """Run (or resume) ``spec`` into ``out_dir``; return every record of the run's keys.
+
+    Episodes already in a results file are skipped; a results file whose recorded
+    configuration differs from this run's is refused
+    (:class:`movebench.results.ResultsConfigMismatch`).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    probe_policy = make_policy(spec.policy)
+    from movebench.kinematics import XArm6Kinematics
+
+    kin = XArm6Kinematics()
+    files: dict[str, ResultsFile] = {}
+    todo: list[EpisodeKey] = []
+    for w in spec.wrappers:
+        wr = build_wrapper(w, probe_policy, spec, kin)
+        cfg = run_config(policy=policy_config(spec.policy, probe_policy), wrapper=wr.config(),
+                         env={"max_steps": spec.max_steps, "control_mode": "pd_ee_target_delta_pose",
+                              "obs_mode": "state_dict"})
+        files[w] = ResultsFile(results_path(out, spec, w), cfg)
+        todo.extend(files[w].pending(spec.keys(w)))
+    # Interleave wrappers per (env, seed) so a partial run compares methods on the same seeds.
+    todo.sort(key=lambda k: (k.env, k.seed, k.wrapper))
+    try:
+        _execute(todo, spec, files, workers, progress, on_record)
+    finally:
+        for f in files.values():
+            f.close()
+    records = []
+    for w, f in files.items():
+        wanted = set(spec.keys(w))
+        records.extend(r for r in f.sorted_records() if r.key in wanted)
+    return sorted(records, key=lambda r: r.key)
+
+
+def _execute(todo: Sequence[EpisodeKey], spec: EvalSpec, files: dict[str, ResultsFile], workers: int,
+             progress: bool, on_record: Callable[[EpisodeRecord], None] | None) -> None:
+    if not todo:
+        return
+    bar = _progress(len(todo), progress)
+
+    def take(rec: EpisodeRecord) -> None:
+        files[rec.key.wrapper].append(rec)
+        if on_record is not None:
+            on_record(rec)
+        bar.update(1)
+        bar.set_postfix_str(f"{rec.key.env.removeprefix('MoveBench-')} {rec.key.wrapper} "
+                            f"seed {rec.key.seed}: {'ok' if rec.success else 'fail'}")
+
+    try:
+        if workers <= 1:
+            _init_worker(spec)
+            for key in todo:
+                take(_run_key(key))
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(spec,)) as pool:
+                for rec in pool.imap_unordered(_run_key, todo, chunksize=1):
+                    take(rec)
+    finally:
+        bar.close()
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, unit="ep", dynamic_ncols=True, desc="movebench eval")
+
+
+def load_records(out_dir: str | os.PathLike) -> list[EpisodeRecord]:
+    """All episode records of every results file in ``out_dir`` (sorted by key)."""
+    from movebench.results import read_results
+
+    records: list[EpisodeRecord] = []
+    for p in sorted(Path(out_dir).glob("*.jsonl")):
+        _, recs = read_results(p)
+        records.extend(recs)
+    return sorted(records, key=lambda r: r.key)
