@@ -86,6 +86,20 @@ def main(argv=None) -> None:
               f"{100 * share:.1f} % |", flush=True)
     print(f"\nmax checks share {100 * max(shares):.1f} % of a bare step (target <= 10 %); "
           f"chunk {args.chunk}, a check every {args.exec_steps} steps")
+    # The same checks alone, median of many calls: robust to a busy machine.
+    kin = XArm6Kinematics()
+    q = np.array([0.0, 0.22, -1.23, 0.0, 1.01, 0.0])
+    p, _ = kin.fk_tcp(q)
+    dxyz = _sweep(args.chunk, 0.05)[:, :3].astype(float)
+    times = []
+    for _ in range(300):
+        c0 = time.perf_counter()
+        kin.check_reachable(q, p + np.cumsum(dxyz, axis=0))
+        kin.check_joint_velocity(q, dxyz, dt_s=0.05)
+        times.append(time.perf_counter() - c0)
+    med = float(np.median(times))
+    print(f"checks alone: median {1e3 * med:.3f} ms per chunk ({args.chunk} waypoints) = "
+          f"{1e3 * med / args.exec_steps:.3f} ms per step at one check per {args.exec_steps} steps")
 
 
 if __name__ == "__main__":

@@ -485,6 +485,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--use-velocity", action="store_true",
                    help="feed the object's reported velocity (off: a single-frame policy cannot see motion)")
     p.add_argument("--no-instruction", action="store_true", help="do not feed the object identity")
+    p.add_argument("--absolute-position", action="store_true",
+                   help="also feed absolute TCP/object xy and joint positions (off: translation-invariant inputs)")
     p.add_argument("--weak-epoch", type=int, default=None,
                    help="also save the policy after this epoch to policy_weak/ (BID's weak policy); "
                         "default epochs // 10, 0 = none")
@@ -501,7 +503,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = BCConfig(chunk_size=args.chunk_size, hidden_dim=args.hidden_dim,
                           decoder_layers=args.decoder_layers, latent_dim=args.latent_dim,
-                          use_velocity=args.use_velocity, use_instruction=not args.no_instruction)
+                          use_velocity=args.use_velocity, use_instruction=not args.no_instruction,
+                          absolute_position=args.absolute_position)
         tc = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                          weight_decay=args.weight_decay, kl_weight=args.kl_weight,
                          val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)

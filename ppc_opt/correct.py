@@ -335,6 +335,19 @@ def _solver(name: str):
 # Public API
 
 
+_NORMS: dict[str, str] = {}
+
+
+def _vmax_norm(name: str) -> str:
+    """``"2"`` when the backend imposes the exact speed cones (CVXPY), else ``"inf"`` (the box)."""
+    norm = _NORMS.get(name)
+    if norm is None:
+        solver = _solver(name)
+        conic = getattr(solver, "supports_cones", solver.name == "cvxpy")
+        norm = _NORMS[name] = "2" if conic and solver.options.get("use_cones", True) else "inf"
+    return norm
+
+
 def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: int | None = None,
              reason: str | None = None, q: np.ndarray | None = None) -> Correction:
     """Pass a chunk through unchanged: its first ``K_exec(alpha=1)`` rows, bit for bit.
@@ -430,7 +443,11 @@ def correct(
         ctx = _context(cfg)
     T = ctx.T
     chunk = _check_chunk(chunk, T)
-    v = _check_vec3("v", v, "m/step")
+    if type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != (3,):
+        v = _check_vec3("v", v, "m/step")
+    nv2 = float(v @ v)
+    if not math.isfinite(nv2):               # NaN/inf (or |v| > 1e154: also not a target motion)
+        raise PPCInputError("v", "finite values in m/step", v.tolist())
     if mode not in MODES:
         raise PPCInputError("mode", f"one of {MODES}", repr(mode))
     if accel is not None:
@@ -453,7 +470,6 @@ def correct(
         q = _check_q(q)
     names = _resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
 
-    nv2 = float(v @ v)
     if nv2 > ctx.vcap2:
         v = v * (ctx.vcap / math.sqrt(nv2))
     if accel is None and nv2 == 0.0:
@@ -468,15 +484,16 @@ def correct(
                           _clamps_active(cf, ctx, dp), "ok", None, 0, perf_counter() - t0, None, None, q)
 
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
+    norm = _vmax_norm(cfg.backend)
     if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
-        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
         if not margins or max(margins.values()) <= FEAS_TOL:
             active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx, dp)
             return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names, active,
                               "ok", None, 0, perf_counter() - t0, None, None, q)
     return _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
-                     alpha_filter is not None, t0)
+                     alpha_filter is not None, t0, norm)
 
 
 def _clamps_active(cf, ctx: _Ctx, dp: np.ndarray) -> tuple[str, ...]:
@@ -500,7 +517,8 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian) -> Correc
     """Zero target motion in qp/auto: the input rows unchanged; constraint violations recorded."""
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0)
+    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0,
+                                 vmax_norm=_vmax_norm(ctx.cfg.backend))
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     status, why = ("input_violates", f"input chunk violates {', '.join(bad)}") if bad else ("ok", None)
     active = tuple(k for k, m in margins.items() if -ACTIVE_TOL <= m <= FEAS_TOL)
@@ -512,11 +530,11 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian) -> Correc
 # The QP path (SPEC §5): solve, check the real chunk, re-solve at fixed alpha, project
 
 
-def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0):
+def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm):
     T = ctx.T
     xyz = chunk[:T, :3]
     solver = _solver(cfg.backend)
-    cones = getattr(solver, "supports_cones", solver.name == "cvxpy")
+    cones = norm == "2"
     limit = cfg.solver_time_limit_s
     n = cf.n
     iterations = 0
@@ -529,10 +547,10 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
             # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
             # the chunk at alpha_ref is still made to meet the constraints.
             out = warp_chunk(chunk, prob.alpha_ref, n, np.zeros((n, 3)), T)
-            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
             status = "ok"
             if margins and max(margins.values()) > FEAS_TOL:
-                out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names)
+                out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names, norm)
                 status = "projected"
             deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
             return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
@@ -549,7 +567,7 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
                 n = min(n, k_exec(alpha, T, ctx.K, ctx.H, kexec_cap))
                 deltas = deltas[:n]
             out = warp_chunk(chunk, alpha, n, deltas, T)
-            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
             worst = max(margins.values()) if margins else -np.inf
             if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
                 # The rows were linearised around the closed form's alpha; at the
@@ -564,12 +582,12 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
                 else:
                     _, deltas = prob.decode(sol.x)
                     out = warp_chunk(chunk, alpha, n, deltas, T)
-                    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names)
+                    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
                     worst = max(margins.values()) if margins else -np.inf
             if reason is None:
                 status = "ok"
                 if worst > FEAS_TOL:
-                    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names)
+                    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
                     status = "projected"
                     deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
                 return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
@@ -578,7 +596,8 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
         if isinstance(exc, PPCInputError):
             raise
         reason = f"solver {cfg.backend} raised {type(exc).__name__}: {exc}"
-    return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0)
+    return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0,
+                     norm)
 
 
 def _clip_alpha(alpha: float, ctx: _Ctx, names: tuple[str, ...]) -> float:
@@ -590,20 +609,20 @@ def _clip_alpha(alpha: float, ctx: _Ctx, names: tuple[str, ...]) -> float:
     return alpha if alpha > 0.0 else 1.0
 
 
-def _project(chunk, out, alpha, n, tcp, jp, cfg, names):
-    steps = project_steps(out[:, :3], tcp, jp, cfg, names)
+def _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm):
+    steps = project_steps(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
     out = out.copy()
     out[:, :3] = steps
-    return out, constraint_margins(steps, tcp, jp, cfg, names)
+    return out, constraint_margins(steps, tcp, jp, cfg, names, vmax_norm=norm)
 
 
-def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0):
+def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0, norm):
     """SPEC §5 safe fallback: the closed form projected onto the box constraints."""
     T = ctx.T
     alpha = min(max(cf.alpha, 1.0), ctx.alpha_max)
     n = cf.n
     out = warp_chunk(chunk, alpha, n, cf.deltas, T)
-    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names)
+    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
     deltas = out[:, :3] - warp_xyz(chunk[:T, :3], alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "fallback", names, margins, "fallback", solver_status,
                    iterations, t0, reason, q, ctx)

@@ -416,11 +416,14 @@ def constraint_margins(
     names: tuple[str, ...],
     *,
     alpha: float | None = None,
+    vmax_norm: str = "inf",
 ) -> dict[str, float]:
     """Signed worst margin of each named constraint on an executed chunk.
 
     ``> 0`` is a violation by that much, ``<= 0`` is satisfied (``~ 0``: active). Units:
     m/step (vmax), m (workspace), rad/step (joint_velocity), alpha (pace bounds).
+    ``vmax_norm``: ``"inf"`` (the per-axis box the QP backends impose) or ``"2"`` (the
+    exact speed cone of a conic backend).
     ``pace_floor`` / ``chunk_budget`` need ``alpha``; without it they are left out.
     A constraint whose data is missing (workspace without ``tcp``, joint_velocity
     without a Jacobian) is left out too.
@@ -429,7 +432,11 @@ def constraint_margins(
     cfg = config
     for name in names:
         if name == "vmax":
-            out[name] = float(np.abs(chunk_xyz).max()) - cfg.v_max_mps * cfg.dt_s
+            if vmax_norm == "2":
+                speed = float(np.sqrt(np.einsum("ij,ij->i", chunk_xyz, chunk_xyz).max()))
+            else:
+                speed = float(np.abs(chunk_xyz).max())
+            out[name] = speed - cfg.v_max_mps * cfg.dt_s
         elif name == "workspace":
             if tcp is None:
                 continue
@@ -457,6 +464,7 @@ def check_constraints(
     names: tuple[str, ...],
     *,
     alpha: float | None = None,
+    vmax_norm: str = "inf",
 ) -> dict[str, float]:
     """Worst violation (>= 0; 0 = satisfied) of each named constraint on an executed chunk.
 
@@ -473,6 +481,8 @@ def check_constraints(
     names : tuple of str
     alpha : float, optional
         Pace, to check ``pace_floor`` / ``chunk_budget``.
+    vmax_norm : {"inf", "2"}
+        Per-axis box (QP backends) or Euclidean speed (the conic backend).
 
     Returns
     -------
@@ -480,7 +490,7 @@ def check_constraints(
     """
     jp = None if jacobian is None else pinv_position_jacobian(np.asarray(jacobian, dtype=float))
     margins = constraint_margins(np.asarray(chunk_xyz, dtype=float), None if tcp is None else np.asarray(tcp, float),
-                                 jp, config, names, alpha=alpha)
+                                 jp, config, names, alpha=alpha, vmax_norm=vmax_norm)
     return {k: max(0.0, m) for k, m in margins.items()}
 
 
@@ -490,12 +500,13 @@ def project_steps(
     jacobian_pinv: np.ndarray | None,
     config: PPCConfig,
     names: tuple[str, ...],
+    vmax_norm: str = "inf",
 ) -> np.ndarray:
     """Project per-step translations onto the box constraints, step by step (SPEC §5 fallback).
 
     For each step in order: clip the next waypoint into the workspace box (if enabled),
-    clip the step to the ``vmax`` box, then scale it down to meet the joint-velocity
-    limits. Each operation keeps the previous ones satisfied (a clip or a down-scaling
+    clip the step to the ``vmax`` box (``vmax_norm="2"``: scale it to the speed ball),
+    then scale it down to meet the joint-velocity limits. Each operation keeps the previous ones satisfied (a clip or a down-scaling
     moves the waypoint toward the current one, which is inside the box), so the result
     satisfies every enabled constraint whenever that is possible at all. If the TCP
     starts outside the workspace, the steps move toward the box as fast as the other
@@ -524,7 +535,12 @@ def project_steps(
         if use_ws:
             u = np.clip(p + u, lo, hi) - p
         if use_v:
-            u = np.clip(u, -r, r)
+            if vmax_norm == "2":
+                norm = float(np.sqrt(u @ u))
+                if norm > r:
+                    u = u * (r / norm)
+            else:
+                u = np.clip(u, -r, r)
         if use_j:
             dq = np.abs(jacobian_pinv @ u)
             worst = float(np.max(dq / lim))

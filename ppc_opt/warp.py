@@ -37,7 +37,8 @@ def _rows_and_fractions(alpha: float, n: int, T: int) -> tuple[np.ndarray, np.nd
     """Row ``floor(alpha*k)`` (clipped to the last entered row) and ``alpha*k - row - 1``, k = 0..n."""
     tau = alpha * _STEPS[: n + 1] if n < _STEPS.size else alpha * np.arange(n + 1, dtype=float)
     row = tau.astype(np.intp)
-    np.minimum(row, T - 1, out=row)
+    if alpha * n >= T - 1:                   # some end reaches the last entered row or beyond
+        np.minimum(row, T - 1, out=row)
     tau -= row
     tau -= 1.0
     return row, tau

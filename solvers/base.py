@@ -171,7 +171,11 @@ class Backend(abc.ABC):
 
     # ---------------------------------------------------------------- internal
     def _workspace(self, problem: QPProblem) -> tuple[Any, float]:
-        key = self._key(problem)
+        try:
+            key = self._key(problem)
+        except (AttributeError, TypeError, ValueError):  # e.g. a list where an array goes
+            problem.validate()  # raises InvalidProblemError naming the field
+            raise
         ws = self._workspaces.get(key)
         if ws is not None and self._fits(ws, problem):
             self._workspaces.move_to_end(key)

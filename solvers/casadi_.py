@@ -7,8 +7,8 @@ as a status instead of an exception. It is evaluated through a
 bound once, at build time, to a persistent NumPy array, and a solve writes the
 new numbers into those arrays and calls the buffer. That is the zero-copy form of
 the "one packed-vector Function" advice of SPEC §5: measured here (window 8,
-daqp plugin) 33 us per solve through the buffer versus 240 us through a
-packed-vector MX ``Function`` and 290 us through a keyword call.
+daqp plugin) 41 us per solve through the buffer (status read included) versus
+240 us through a packed-vector MX ``Function`` and 290 us through a keyword call.
 
 Plugins (``plugin=``): every QP plugin of the CasADi wheel works; the default is
 ``daqp``, the fastest exact one measured here (docs/solvers.md has the table;

@@ -16,10 +16,10 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
-from mani_skill.utils.structs.pose import Pose
+from scipy.spatial.transform import Rotation
 from transforms3d.euler import euler2quat
-from transforms3d.quaternions import quat2axangle
 
+from movebench.kinematics import BASE_POSITION_M
 from movebench.motion import REGIMES, Region, Track, sample_track
 from movebench.objects import OBJECTS, ObjectSpec, build_actor, instruction
 from movebench.robot import REST_QPOS, XARM6_UID
@@ -31,8 +31,9 @@ ENV_IDS: tuple[str, ...] = tuple(f"MoveBench-{s}-v1" for s in ENV_SUFFIXES)
 
 DEFAULT_ROBOT_UID = XARM6_UID
 """Robot used unless ``robot_uids`` says otherwise ("panda" also works)."""
-ROBOT_BASE_POSITION_M = (-0.615, 0.0, 0.0)
-"""Robot base in the world frame (m): ManiSkill's table-scene base, SPEC §6."""
+ROBOT_BASE_POSITION_M = tuple(BASE_POSITION_M)
+"""Robot base in the world frame (m): ManiSkill's table-scene base (-0.615, 0, 0), SPEC §6;
+the same constant Pinocchio's model uses (movebench.kinematics)."""
 MAX_EPISODE_STEPS = 200
 """Episode cap (control steps, 10 s at 20 Hz), SPEC §6."""
 LIFT_SUCCESS_M = 0.03
@@ -52,6 +53,9 @@ SPAWN_LEAD_S = 2.5
 PARK_POSITION_M = (3.0, 3.0, 0.5)
 """Where the eight objects not used in an episode wait (far off the table, kinematic)."""
 
+TOOL_DOWN_ROTATION = np.diag([1.0, -1.0, -1.0])
+"""Reference TCP orientation of the proprio axis-angle (world frame): tool axis down,
+jaw closing along world -y; the xArm6 rest pose within its joint noise."""
 _FINGER_REACH_M = 0.10
 """Bound (m) on the distance from the TCP to any finger-pad point (pads: 43 mm off the
 axis, 30 mm above to 10 mm below the TCP, 20 mm wide; docs/robot.md), with margin."""
@@ -209,7 +213,6 @@ class MoveBenchPickEnv(BaseEnv):
             dt_s=self.control_timestep, lead_s=SPAWN_LEAD_S,
         )
         self._motion_seed = int(motion_seed)
-        self._yaw = yaw
         self._yaw_q = np.asarray(euler2quat(0.0, 0.0, yaw))
         self.object_spec = OBJECTS[self._object_index]
         self.instruction = instruction(self.object_spec)
@@ -300,12 +303,17 @@ class MoveBenchPickEnv(BaseEnv):
 
     # ----------------------------------------------------------- observations
     def _tcp_axis_angle(self) -> torch.Tensor:
-        q = self.agent.tcp_pose.q.cpu().numpy()
-        out = np.zeros((len(q), 3), dtype=np.float32)
-        for k, qk in enumerate(q):
-            axis, angle = quat2axangle(qk)
-            out[k] = axis * angle
-        return torch.as_tensor(out, device=self.device)
+        """TCP orientation as a world-frame rotation vector from ``TOOL_DOWN_ROTATION``, (1, 3) rad.
+
+        ``Log(R_tcp R_ref^T)``: zero in the rest pose, and a world rotation ``r``
+        commanded by the EE controller (``R <- Exp(r) R``) adds to it. The raw
+        world-frame axis-angle of a tool-down pose would sit at its +-pi
+        discontinuity and flip sign under noise (docs/movebench.md).
+        """
+        q = self.agent.tcp_pose.q.cpu().numpy().astype(np.float64)
+        r_tcp = Rotation.from_quat(q[:, [1, 2, 3, 0]])  # SciPy wants x, y, z, w
+        rel = r_tcp * Rotation.from_matrix(TOOL_DOWN_ROTATION).inv()
+        return torch.as_tensor(rel.as_rotvec().astype(np.float32), device=self.device)
 
     def _gripper_width(self) -> torch.Tensor:
         width = getattr(self.agent, "gripper_width", None)

@@ -17,7 +17,9 @@ Model (docs/learned_policy.md has the reasons)
 Inputs (:func:`features`)
     Computed from :meth:`Snapshot.state_vector` and the instruction, then normalised
     with the training set's mean and standard deviation. The object position
-    relative to the TCP comes first; orientations enter as continuous encodings
+    relative to the TCP comes first, and by default no absolute planar position
+    enters at all (the inputs are invariant to a planar shift of the scene, as the
+    oracle's decisions are; :class:`BCConfig`); orientations enter as continuous encodings
     (rotation-matrix entries, sines and cosines of yaw multiples) because the TCP's
     top-down axis-angle sits at |angle| ~ pi, where the vector flips sign. By default
     the object's *reported velocity is not an input*: a single-frame policy (a VLA
@@ -89,6 +91,14 @@ class BCConfig:
     use_instruction : bool
         Feed the object identity (one-hot over ``movebench.objects.OBJECTS``, parsed
         from ``Snapshot.instruction``).
+    absolute_position : bool
+        Also feed the TCP's and the object's absolute xy (m) and the joint positions
+        (rad). Off by default: the inputs are then invariant to a planar translation
+        of the scene, as the oracle's decisions are. With absolute positions a
+        velocity-blind model trained on moving-target demonstrations learns a
+        spurious position-dependent drift (moving objects start upstream of the
+        spawn square, so their position predicts their heading) and misses static
+        objects (docs/learned_policy.md).
     """
 
     chunk_size: int = 16
@@ -97,13 +107,14 @@ class BCConfig:
     latent_dim: int = 8
     use_velocity: bool = False
     use_instruction: bool = True
+    absolute_position: bool = False
 
     def __post_init__(self) -> None:
         for name in ("chunk_size", "hidden_dim", "decoder_layers", "latent_dim"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"BCConfig.{name}: expected an int >= 1, got {v!r}")
-        for name in ("use_velocity", "use_instruction"):
+        for name in ("use_velocity", "use_instruction", "absolute_position"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"BCConfig.{name}: expected a bool, got {getattr(self, name)!r}")
 
@@ -149,22 +160,23 @@ def object_index_of(instruction: str) -> int:
     return table[instruction]
 
 
-_BASE_FEATURES = (
+_RELATIVE_FEATURES = (
     ["obj_rel_tcp_x_m", "obj_rel_tcp_y_m", "obj_rel_tcp_z_m", "obj_rel_tcp_xy_dist_m"]
-    + ["tcp_x_m", "tcp_y_m", "tcp_z_m"]
+    + ["tcp_z_m", "obj_z_m"]
     + [f"tcp_R{i}{j}" for i in range(3) for j in range(3)]
     + ["gripper_width_m"]
-    + [f"q{i}_rad" for i in range(1, 7)]
-    + ["obj_x_m", "obj_y_m", "obj_z_m"]
     + ["obj_qw", "obj_qx", "obj_qy", "obj_qz"]
     + [f"{f}({k}*obj_yaw)" for k in (1, 2, 4) for f in ("sin", "cos")]
     + [f"{f}({k}*(obj_yaw-jaw_yaw))" for k in (2, 4) for f in ("sin", "cos")]
 )
+_ABSOLUTE_FEATURES = ["tcp_x_m", "tcp_y_m", "obj_x_m", "obj_y_m"] + [f"q{i}_rad" for i in range(1, 7)]
 
 
 def feature_names(config: BCConfig) -> list[str]:
     """Names of the columns :func:`features` returns, in order."""
-    names = list(_BASE_FEATURES)
+    names = list(_RELATIVE_FEATURES)
+    if config.absolute_position:
+        names += _ABSOLUTE_FEATURES
     if config.use_velocity:
         names += ["obj_vx_mps", "obj_vy_mps", "obj_vz_mps"]
     if config.use_instruction:
@@ -215,14 +227,15 @@ def features(states: np.ndarray, object_index: np.ndarray | None, config: BCConf
     w, x, y, z = q.T
     obj_yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     jaw_yaw = np.arctan2(R[:, 1, 1], R[:, 0, 1])  # TCP y axis = jaw closing axis (movebench.oracle)
+    tcp, obj = s[:, STATE_LAYOUT["tcp_pos_m"]], s[:, STATE_LAYOUT["obj_pos_m"]]
     cols = [
-        rel, np.linalg.norm(rel[:, :2], axis=1, keepdims=True),
-        s[:, STATE_LAYOUT["tcp_pos_m"]], R.reshape(n, 9),
-        s[:, STATE_LAYOUT["gripper_width_m"]], s[:, STATE_LAYOUT["qpos_rad"]],
-        s[:, STATE_LAYOUT["obj_pos_m"]], q,
+        rel, np.linalg.norm(rel[:, :2], axis=1, keepdims=True), tcp[:, 2:], obj[:, 2:],
+        R.reshape(n, 9), s[:, STATE_LAYOUT["gripper_width_m"]], q,
     ]
     cols += [f(k * obj_yaw)[:, None] for k in (1, 2, 4) for f in (np.sin, np.cos)]
     cols += [f(k * (obj_yaw - jaw_yaw))[:, None] for k in (2, 4) for f in (np.sin, np.cos)]
+    if config.absolute_position:
+        cols += [tcp[:, :2], obj[:, :2], s[:, STATE_LAYOUT["qpos_rad"]]]
     if config.use_velocity:
         cols.append(s[:, STATE_LAYOUT["obj_vel_reported_mps"]])
     if config.use_instruction:

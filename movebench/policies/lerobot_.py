@@ -63,6 +63,8 @@ STOCHASTIC_TYPES = frozenset({"diffusion", "pi0", "pi05", "smolvla"})
 
 #: Default ``state_mapping``: the whole :meth:`Snapshot.state_vector` (26-D).
 DEFAULT_STATE_KEYS: tuple[str, ...] = tuple(STATE_LAYOUT)
+#: Default ``env_state_mapping``: the object block of the state vector (13-D).
+DEFAULT_ENV_STATE_KEYS: tuple[str, ...] = ("obj_pos_m", "obj_quat_wxyz", "obj_vel_reported_mps", "obj_rel_tcp_m")
 
 #: A state-type feature's source: names from :data:`STATE_LAYOUT` (concatenated in the
 #: given order) or a function of the snapshot returning a 1-D array.
@@ -226,8 +228,8 @@ class LeRobotChunkPolicy:
         Source of ``observation.state`` (see :data:`StateMapping`); default the full
         26-D :meth:`Snapshot.state_vector`.
     env_state_mapping
-        Source of ``observation.environment_state`` when the policy reads it; no
-        default (the policy then refuses to load without one).
+        Source of ``observation.environment_state`` when the policy reads it; default
+        the 13-D object block :data:`DEFAULT_ENV_STATE_KEYS`.
     camera_mapping
         LeRobot image feature -> ``Snapshot.images`` camera name. Default: feature
         ``observation.images.NAME`` reads camera ``NAME``.
@@ -287,11 +289,8 @@ class LeRobotChunkPolicy:
                 self._extractors[name] = state_extractor(
                     DEFAULT_STATE_KEYS if state_mapping is None else state_mapping, name, shape[0])
             elif name == OBS_ENV_STATE:
-                if env_state_mapping is None:
-                    raise LeRobotCheckpointError(
-                        f"input feature {name!r} ({shape[0]} values) has no source: pass env_state_mapping "
-                        f"(STATE_LAYOUT names such as ('obj_pos_m', 'obj_rel_tcp_m'), or a callable)")
-                self._extractors[name] = state_extractor(env_state_mapping, name, shape[0])
+                self._extractors[name] = state_extractor(
+                    DEFAULT_ENV_STATE_KEYS if env_state_mapping is None else env_state_mapping, name, shape[0])
             elif kind == "VISUAL":
                 camera = camera_mapping.get(name, name.removeprefix(OBS_IMAGE_PREFIX))
                 self._cameras[name] = (camera, shape)
@@ -509,6 +508,7 @@ def _repeat_batch(batch: dict[str, Any], n: int) -> dict[str, Any]:
 
 __all__ = [
     "CHUNK_LENGTH_ATTR",
+    "DEFAULT_ENV_STATE_KEYS",
     "DEFAULT_STATE_KEYS",
     "LeRobotCheckpointError",
     "LeRobotChunkPolicy",

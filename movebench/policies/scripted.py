@@ -34,6 +34,7 @@ class ScriptedConfig:
     chunk_size: int = 16
     approach_step_m: float = 0.015
     descend_step_m: float = 0.008
+    descend_min_step_m: float = 0.0015
     lift_step_m: float = 0.012
     hover_clearance_m: float = 0.05
     fingertip_below_tcp_m: float = 0.010
@@ -161,7 +162,11 @@ class ScriptedChunkPolicy:
                 rz = float(np.clip(c.yaw_gain * yaw_err, -c.yaw_step_max_rad, c.yaw_step_max_rad))
                 gripper = GRIPPER_OPEN
             elif phase == "descend":
-                target = np.array([p_obj[0], p_obj[1], max(z_grasp, p[2] - c.descend_step_m)])
+                # Proportional near the bottom (half the remaining height per step): a
+                # chunk that starts late (inference latency) then overshoots by at most
+                # a few millimetres instead of a full step into the table.
+                dz = min(c.descend_step_m, max(0.5 * (p[2] - z_grasp), c.descend_min_step_m))
+                target = np.array([p_obj[0], p_obj[1], max(z_grasp, p[2] - dz)])
                 step = target - p
                 step[:2] = _clip_norm(step[:2], c.approach_step_m)
                 rz = float(np.clip(c.yaw_gain * yaw_err, -c.yaw_step_max_rad, c.yaw_step_max_rad))

@@ -176,6 +176,24 @@ def test_velocity_is_not_an_input_unless_asked():
     assert not np.array_equal(features(s, [0], with_v), features(moving, [0], with_v))
 
 
+@settings(max_examples=30, deadline=None)
+@given(arrays(np.float64, (2,), elements=st.floats(-0.3, 0.3)), arrays(np.float64, (6,), elements=st.floats(-1, 1)))
+def test_default_features_are_invariant_to_a_planar_shift(shift, qpos):
+    # the oracle's decisions depend on relative positions; so do the default inputs
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-0.2, 0.2, (1, 26))
+    s[0, 16:20] = [1.0, 0.0, 0.0, 0.0]
+    moved = s.copy()
+    for sl in ("tcp_pos_m", "obj_pos_m"):
+        moved[0, STATE_LAYOUT[sl].start:STATE_LAYOUT[sl].start + 2] += shift
+    moved[0, STATE_LAYOUT["qpos_rad"]] = qpos  # another arm pose reaching the shifted TCP
+    np.testing.assert_allclose(features(s, [1], SMALL), features(moved, [1], SMALL), atol=1e-12)
+    absolute = BCConfig(absolute_position=True)
+    diff = features(s, [1], absolute) - features(moved, [1], absolute)
+    names = feature_names(absolute)
+    np.testing.assert_allclose(diff[0, names.index("tcp_x_m")], -shift[0], atol=1e-12)
+
+
 def test_bad_inputs_are_refused_with_the_argument_named():
     with pytest.raises(ValueError, match="states"):
         features(np.zeros((3, 25)), None, SMALL)

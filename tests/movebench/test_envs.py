@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 import torch
 
 import movebench
@@ -78,8 +79,8 @@ def test_observation_fields_and_shapes(make_env, env_id):
     proprio = extra["proprio"][0].numpy()
     tcp = u.agent.tcp_pose
     np.testing.assert_allclose(proprio[:3], tcp.p[0].numpy(), atol=1e-7)
-    # axis-angle encodes the TCP orientation: tool axis down at rest -> angle ~ pi
-    assert 2.5 < np.linalg.norm(proprio[3:6]) <= np.pi + 1e-6
+    # rotation vector from the tool-down reference: small at rest (joint noise 0.02 rad)
+    assert np.linalg.norm(proprio[3:6]) < 0.1
     assert 0.0 <= proprio[6] <= GRIPPER_MAX_WIDTH_M + 1e-4 and proprio[6] > 0.08  # opens at rest
     p_obj = extra["obj_pose"][0, :3].numpy()
     assert TABLE_REGION.contains(p_obj[:2])
@@ -166,9 +167,34 @@ def test_success_needs_grasp_and_lift(make_env):
     # raise the free object 5 cm by hand (kinematic): lifted but not grasped
     p = u.obj.pose.p[0].numpy().copy()
     p[2] += 0.05
-    u.obj.set_pose(u._object_pose(p[:2]).__class__(p=p, q=u.obj.pose.q[0].numpy()))
+    u.obj.set_pose(sapien.Pose(p=p, q=u.obj.pose.q[0].numpy()))
     info = u.get_info()
     assert float(info["lift_m"][0]) > LIFT_SUCCESS_M and not bool(info["success"][0])
+
+
+def test_proprio_rotation_follows_world_yaw_commands(make_env):
+    """Commanding rz = +0.05 rad/step for 6 steps turns the proprio rotation vector by +0.3 about z."""
+    env = make_env("MoveBench-Static-v1")
+    obs, _ = env.reset(seed=0)
+    before = obs["extra"]["proprio"][0, 3:6].numpy()
+    turn = np.array([0, 0, 0, 0, 0, 0.05, 1], dtype=np.float32)
+    for _ in range(6):
+        obs, *_ = env.step(turn)
+    for _ in range(4):  # let the controller settle on its target
+        obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32))
+    after = obs["extra"]["proprio"][0, 3:6].numpy()
+    assert after[2] - before[2] == pytest.approx(0.3, abs=0.02)
+    assert np.abs((after - before)[:2]).max() < 0.02
+
+
+def test_reflections_are_counted_in_info(make_env):
+    env = make_env("MoveBench-AccelHard-v1")
+    env.reset(seed=0)
+    hold = np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32)
+    for _ in range(120):
+        _, _, _, _, info = env.step(hold)
+    tr = env.unwrapped.track
+    assert int(info["reflections"][0]) == tr.reflections[120 * tr.substeps] >= 1
 
 
 @pytest.mark.parametrize("reward_mode", ["sparse", "dense", "normalized_dense"])

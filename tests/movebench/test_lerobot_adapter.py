@@ -31,8 +31,6 @@ from movebench.policies.lerobot_ import (
     state_extractor,
 )
 
-#: observation.environment_state of the test policies: the object block (13 values).
-OBJ_KEYS = ("obj_pos_m", "obj_quat_wxyz", "obj_vel_reported_mps", "obj_rel_tcp_m")
 #: A 7-D robot-only observation.state.
 ROBOT_KEYS = ("tcp_pos_m", "tcp_axis_angle_rad", "gripper_width_m")
 IMG_HW = (24, 32)
@@ -201,7 +199,6 @@ def diffusion_ckpt(lr, tmp_path_factory):
 
 
 def load(path, **kw):
-    kw.setdefault("env_state_mapping", OBJ_KEYS)
     return LeRobotChunkPolicy.from_pretrained(path, **kw)
 
 
@@ -229,6 +226,7 @@ def test_act_output_is_lerobots_pipeline_unnormalised(act_ckpt, lr):
     path, policy, pre, post = act_ckpt
     obs = snapshot(shift=0.05)
     frame = {"observation.state": torch.tensor(obs.state_vector(), dtype=torch.float32),
+             # the default env-state mapping: the object block, the last 13 state values
              "observation.environment_state": torch.tensor(obs.state_vector()[13:], dtype=torch.float32),
              "task": obs.instruction}
     with torch.no_grad():
@@ -242,7 +240,7 @@ def test_act_output_is_lerobots_pipeline_unnormalised(act_ckpt, lr):
 
 
 def test_chunk_depends_only_on_mapped_inputs(act_image_ckpt):
-    policy = load(act_image_ckpt, state_mapping=ROBOT_KEYS, env_state_mapping=None)
+    policy = load(act_image_ckpt, state_mapping=ROBOT_KEYS)
     base = snapshot(images={"overhead": camera(0), "wrist": camera(9)})
     chunk = policy.predict_chunk(base)
     # qpos, the object, the instruction and the unused wrist camera are not inputs of this policy
@@ -251,14 +249,13 @@ def test_chunk_depends_only_on_mapped_inputs(act_image_ckpt):
     np.testing.assert_array_equal(policy.predict_chunk(other), chunk)
     assert not np.allclose(policy.predict_chunk(snapshot(shift=0.1, images={"overhead": camera(0)})), chunk)
     assert not np.allclose(policy.predict_chunk(snapshot(images={"overhead": camera(1)})), chunk)
-    renamed = load(act_image_ckpt, state_mapping=ROBOT_KEYS, env_state_mapping=None,
-                   camera_mapping={"observation.images.overhead": "top"})
+    renamed = load(act_image_ckpt, state_mapping=ROBOT_KEYS, camera_mapping={"observation.images.overhead": "top"})
     np.testing.assert_array_equal(renamed.predict_chunk(snapshot(images={"top": camera(0)})), chunk)
 
 
 def test_feature_mismatches_are_named(act_ckpt, act_image_ckpt):
-    with pytest.raises(LeRobotCheckpointError, match="observation.environment_state.*env_state_mapping"):
-        LeRobotChunkPolicy.from_pretrained(act_ckpt[0])
+    with pytest.raises(LeRobotCheckpointError, match="observation.environment_state: the policy expects 13 values"):
+        load(act_ckpt[0], env_state_mapping=("obj_pos_m",))
     with pytest.raises(LeRobotCheckpointError, match="observation.state: the policy expects 26 values"):
         load(act_ckpt[0], state_mapping=ROBOT_KEYS)
     with pytest.raises(LeRobotCheckpointError, match="observation.state: the policy expects 7 values .* gives 26"):
@@ -327,3 +324,35 @@ def test_diffusion_reads_its_observation_history(diffusion_ckpt):
     # a tick older than the history window is not read
     np.testing.assert_array_equal(draw(snapshot(tick=3, shift=0.2)), alone)
     assert not np.allclose(draw(prev), alone)
+
+
+def test_act_trained_from_imagenet_backbone_loads_offline(act_image_ckpt, tmp_path):
+    """A real fine-tuned ACT records ``pretrained_backbone_weights``; loading must not fetch them."""
+    import json
+    import shutil
+
+    ckpt = tmp_path / "act_imagenet"
+    shutil.copytree(act_image_ckpt, ckpt)
+    cfg = json.loads((ckpt / "config.json").read_text())
+    cfg["pretrained_backbone_weights"] = "ResNet18_Weights.IMAGENET1K_V1"  # ACTConfig's default
+    (ckpt / "config.json").write_text(json.dumps(cfg))
+    obs = snapshot(images={"overhead": camera(3)})
+    want = load(act_image_ckpt, state_mapping=ROBOT_KEYS).predict_chunk(obs)
+    np.testing.assert_array_equal(load(ckpt, state_mapping=ROBOT_KEYS).predict_chunk(obs), want)
+
+
+def test_missing_weights_are_an_error(act_ckpt, tmp_path):
+    """LeRobot's loader only logs missing keys (random weights); the adapter is strict by default."""
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    ckpt = tmp_path / "act_partial"
+    shutil.copytree(act_ckpt[0], ckpt)
+    weights = load_file(ckpt / "model.safetensors")
+    dropped = sorted(weights)[0]
+    del weights[dropped]
+    save_file(weights, ckpt / "model.safetensors")
+    with pytest.raises(RuntimeError, match="Missing key"):
+        load(ckpt)
+    assert load(ckpt, strict=False).predict_chunk(snapshot()).shape == (8, 7)

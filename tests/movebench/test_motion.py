@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 from movebench.motion import (
     CM,
     REGIMES,
-    AccelSpec,
     ConstantAcceleration,
     ConstantVelocity,
     MovingSpec,

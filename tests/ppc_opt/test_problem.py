@@ -250,3 +250,14 @@ def test_projection_from_outside_the_workspace_heads_back_at_vmax():
     np.testing.assert_allclose(out[:, 0], [-0.05, -0.05, -0.05])
     # Worst waypoint is the first: 0.55 m, 0.15 m outside.
     assert constraint_margins(out, tcp, None, cfg, ("workspace",))["workspace"] == pytest.approx(0.15)
+
+
+def test_vmax_as_the_exact_speed_ball():
+    cfg = PPCConfig()                                       # 0.05 m/step
+    steps = np.array([[0.04, 0.04, 0.0], [0.01, 0.0, 0.0]])
+    box = constraint_margins(steps, None, None, cfg, ("vmax",))["vmax"]
+    ball = constraint_margins(steps, None, None, cfg, ("vmax",), vmax_norm="2")["vmax"]
+    assert box == pytest.approx(-0.01) and ball == pytest.approx(0.04 * math.sqrt(2) - 0.05)
+    out = project_steps(steps, None, None, cfg, ("vmax",), vmax_norm="2")
+    np.testing.assert_allclose(out[0], [0.05 / math.sqrt(2)] * 2 + [0.0], rtol=1e-12)
+    np.testing.assert_array_equal(out[1], steps[1])

@@ -141,8 +141,9 @@ def test_every_returned_chunk_satisfies_every_enabled_constraint(backend, seed):
         viol = check_constraints(c.chunk[:, :3], tcp, J, cfg, CONSTRAINT_NAMES, alpha=c.alpha)
         assert max(viol.values()) <= FEAS_TOL, viol
         assert c.enabled_constraints == CONSTRAINT_NAMES
-        if backend == "cvxpy" and c.mode_used == "qp" and c.status == "ok":
-            # The conic reference imposes the exact 2-norm speed bound (SPEC §5).
+        if backend == "cvxpy":
+            # The conic reference imposes the exact 2-norm speed bound (SPEC §5), and the
+            # returned chunk is checked (and projected) against it.
             speed = np.linalg.norm(c.chunk[:, :3], axis=1).max()
             assert speed <= cfg.v_max_mps * cfg.dt_s * (1 + 1e-7), speed
 

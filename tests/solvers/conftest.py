@@ -12,6 +12,9 @@ objective within ``atol (1 + |f_ref|)``. They are the measured worst case over
   set is identified; when it is not, the ADMM point stands: worst 1.1e-6.
 * cvxpy: Clarabel at 1e-12 (the reference itself; vs exact: 1.5e-12).
 
+``always_solves`` says whether the backend is held to solving every feasible
+problem (the property tests), see its comment.
+
 With no constraint active every backend must equal the exact optimum within
 1e-6 relative (SPEC §5); that bound is SPEC's and lives in the test.
 """
@@ -34,6 +37,11 @@ class Case:
     options: dict[str, Any] = field(default_factory=dict)
     atol: float = 1e-8
     rtol: float = 1e-8
+    #: Whether every feasible problem is solved. False for ADMM (OSQP): on degenerate
+    #: problems (many rows tight at one vertex) it can stop at max_iter, measured on
+    #: 3 of 300 random feasible problems at eps 1e-6 / 4000 iterations. It then says so
+    #: (status "max_iter"), which the caller treats as a failure and falls back.
+    always_solves: bool = True
 
     def make(self) -> solvers.Backend:
         """A fresh instance (its own workspaces)."""
@@ -42,7 +50,7 @@ class Case:
 
 _ROWS = (
     Case("daqp", "daqp", {}, atol=1e-8, rtol=1e-8),
-    Case("osqp", "osqp", {}, atol=1e-5, rtol=1e-5),
+    Case("osqp", "osqp", {}, atol=1e-5, rtol=1e-5, always_solves=False),
     Case("casadi-daqp", "casadi", {"plugin": "daqp"}, atol=1e-8, rtol=1e-8),
     Case("casadi-qpoases", "casadi", {"plugin": "qpoases"}, atol=1e-8, rtol=1e-8),
     Case("cvxpy", "cvxpy", {"use_cones": False}, atol=1e-8, rtol=1e-8),
@@ -59,6 +67,23 @@ def case(request) -> Case:
 @pytest.fixture
 def backend(case: Case) -> solvers.Backend:
     return case.make()
+
+
+#: Backends whose structure includes the nonzero pattern of P and A.
+SPARSE_CASES = tuple(c for c in CASES if c.backend in ("osqp", "casadi"))
+#: Backends that warm-start from a previous solution (DAQP: active set; OSQP: x, y).
+#: The CasADi plugins used here and Clarabel start every solve afresh.
+WARM_CASES = tuple(c for c in CASES if c.backend in ("daqp", "osqp"))
+
+
+@pytest.fixture(params=SPARSE_CASES, ids=lambda c: c.id)
+def sparse_case(request) -> Case:
+    return request.param
+
+
+@pytest.fixture(params=WARM_CASES, ids=lambda c: c.id)
+def warm_case(request) -> Case:
+    return request.param
 
 
 @pytest.fixture(scope="session")

@@ -85,3 +85,9 @@ def test_statuses_are_the_documented_set(case, backend):
     seen = {backend.solve(p).status for p in problems}
     assert seen <= set(solvers.STATUSES)
     assert seen == {"infeasible", "solved"}
+
+
+def test_a_list_instead_of_an_array_is_malformed_input(case, backend):
+    problem = solvers.QPProblem(np.eye(2), [0.0, 1.0], np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    with pytest.raises(solvers.InvalidProblemError, match="QPProblem.q"):
+        backend.solve(problem)

@@ -7,10 +7,7 @@ import numpy as np
 import pytest
 
 import solvers
-from qp_factory import active_qp
-
-SPARSE = {"osqp", "casadi"}  # backends whose structure includes the nonzero pattern
-
+from qp_factory import active_qp, feasible_qp
 
 def _perturbed(problem: solvers.QPProblem, rng, scale=0.05) -> solvers.QPProblem:
     """Same structure (shapes, pattern, finite bounds), different numbers."""
@@ -43,9 +40,8 @@ def test_new_structure_gets_its_own_workspace(case, backend):
     assert backend.setup_count == 2  # one per window length, both kept
 
 
-def test_pattern_growth_rebuilds_once_then_settles(case, backend, reference):
-    if case.backend not in SPARSE:
-        pytest.skip("dense backend: the nonzero pattern is not part of its structure")
+def test_pattern_growth_rebuilds_once_then_settles(sparse_case, reference):
+    case, backend = sparse_case, sparse_case.make()
     rng = np.random.default_rng(13)
     base = active_qp(rng, 4)
     zero = np.argwhere(base.A == 0)[0]
@@ -60,9 +56,8 @@ def test_pattern_growth_rebuilds_once_then_settles(case, backend, reference):
     assert backend.setup_count == 2
 
 
-def test_resolving_the_same_problem_starts_warm(case, backend):
-    if case.backend in ("cvxpy", "casadi"):
-        pytest.skip(f"{case.id} does not warm-start (interior point / plugin ignores it)")
+def test_resolving_the_same_problem_starts_warm(warm_case):
+    case, backend = warm_case, warm_case.make()
     problem = active_qp(np.random.default_rng(14), 8)
     cold = backend.solve(problem)
     warm = backend.solve(problem)
@@ -108,3 +103,17 @@ def test_prepare_builds_without_solving(case, backend):
     backend.prepare(problem)
     assert backend.setup_count == 1 and backend.solve_count == 0
     assert backend.solve(problem).setup_time_s == 0.0
+
+
+@pytest.mark.skipif(not solvers.available()["osqp"], reason="needs osqp")
+def test_osqp_polish_recovers_a_stalled_admm():
+    """ADMM stops at max_iter on this degenerate problem (found by hypothesis); the
+    active-set polish still finds a verified KKT point, so the status is "solved"."""
+    problem = feasible_qp(2541, 13, 36, 1.0, 0.375)
+    sol = solvers.backend_class("osqp")().solve(problem)
+    assert sol.iterations == 4000  # ADMM's own test never passed
+    assert sol.status == "solved" and sol.extras["polished"]
+    exact = solvers.backend_class("daqp")().solve(problem)
+    np.testing.assert_allclose(sol.x, exact.x, atol=1e-8, rtol=1e-8)
+    opt = solvers.check_optimality(problem, sol.x, sol.y, sol.z)
+    assert opt.is_optimal(1e-9), opt

@@ -1,0 +1,133 @@
+"""``movebench eval`` and ``movebench report``: run a comparison, write its tables and plots.
+
+    movebench eval --policy scripted --wrappers open_loop,ppc_auto --envs all --trials 100 --out runs/scripted
+    movebench report --results runs/scripted
+
+``eval`` resumes whatever is already in ``--out`` (episode keys), then writes
+``report.md`` / ``report.json`` and the plots into the same folder and prints the
+Markdown tables. ``report`` rebuilds them from the results files alone.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Sequence
+
+from movebench.results import EpisodeRecord
+
+#: The comparison methods of the paper, in its table order.
+ALL_WRAPPERS = ("open_loop", "act_te", "bid", "fast_reinfer", "ppc_closed", "ppc_qp", "ppc_auto")
+
+
+def write_outputs(records: Sequence[EpisodeRecord], out_dir: str | Path, *, bare_wrapper: str = "open_loop") -> str:
+    """Write ``report.md``, ``report.json`` and the plots; return the Markdown."""
+    from movebench.report import write_report
+
+    out = Path(out_dir)
+    _, md_path = write_report(records, out, bare_wrapper=bare_wrapper)
+    plots = write_plots(records, out / "plots", bare_wrapper=bare_wrapper)
+    md = md_path.read_text()
+    if plots:
+        md += "\n## Plots\n\n" + "\n".join(f"![{p.stem}](plots/{p.name})" for p in plots) + "\n"
+        md_path.write_text(md)
+    return md
+
+
+def write_plots(records: Sequence[EpisodeRecord], out_dir: Path, *, bare_wrapper: str = "open_loop") -> list[Path]:
+    """Trajectory (bare vs PPC, same seed), alpha per chunk, success vs target speed."""
+    from movebench.plots import plot_alpha, plot_success_vs_speed, plot_trajectories
+
+    paths: list[Path] = []
+    if not records:
+        return paths
+    paths.append(plot_success_vs_speed(records, out_dir / "success_vs_speed.png"))
+    by_key = {(r.key.env, r.key.policy, r.key.wrapper, r.key.seed): r for r in records}
+    ppc_names = [w for w in ("ppc_auto", "ppc_qp", "ppc_closed") if any(r.key.wrapper == w for r in records)]
+    if not ppc_names:
+        return paths
+    ppc = ppc_names[0]
+    # The most telling pair: a dynamic env and seed where the bare policy failed and PPC
+    # succeeded; else any pair with trajectories.
+    pairs = []
+    for r in records:
+        if r.key.wrapper != bare_wrapper or "trajectory" not in r.extra:
+            continue
+        other = by_key.get((r.key.env, r.key.policy, ppc, r.key.seed))
+        if other is not None and "trajectory" in other.extra:
+            score = (not r.success and other.success, "Static" not in r.key.env)
+            pairs.append((score, r, other))
+    if pairs:
+        pairs.sort(key=lambda p: p[0], reverse=True)
+        _, bare, corr = pairs[0]
+        paths.append(plot_trajectories(bare, corr, out_dir / "trajectories.png"))
+        paths.append(plot_alpha(corr, out_dir / "alpha_per_chunk.png"))
+    return paths
+
+
+def _env_ids(spec: str) -> tuple[str, ...]:
+    from movebench.envs import ENV_IDS, ENV_SUFFIXES
+
+    if spec == "all":
+        return tuple(ENV_IDS)
+    out = []
+    for part in (p.strip() for p in spec.split(",") if p.strip()):
+        env_id = part if part.startswith("MoveBench-") else f"MoveBench-{part}-v1"
+        if env_id not in ENV_IDS:
+            raise SystemExit(f"--envs: unknown environment {part!r}; use 'all' or names from {list(ENV_SUFFIXES)}")
+        out.append(env_id)
+    return tuple(out)
+
+
+def _wrappers(spec: str) -> tuple[str, ...]:
+    if spec == "all":
+        return ALL_WRAPPERS
+    names = tuple(p.strip() for p in spec.split(",") if p.strip())
+    bad = [n for n in names if n not in ALL_WRAPPERS]
+    if bad:
+        raise SystemExit(f"--wrappers: unknown {bad}; expected 'all' or names from {list(ALL_WRAPPERS)}")
+    return names
+
+
+def add_eval_parser(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a chunk policy under execution wrappers (resumable)")
+    p.add_argument("--policy", default="scripted", help="'scripted', 'bc:PATH' or 'lerobot:PATH'")
+    p.add_argument("--wrappers", default="open_loop,ppc_auto", help=f"'all' or comma-separated from {ALL_WRAPPERS}")
+    p.add_argument("--envs", default="all", help="'all' or comma-separated names, e.g. MovingHard,Teleport")
+    p.add_argument("--trials", type=int, default=100, help="seeds per environment (protocol: 100)")
+    p.add_argument("--seed-offset", type=int, default=0, help="first seed (protocol: 0)")
+    p.add_argument("--delay", type=int, default=2, help="inference latency in env steps (0 = free)")
+    p.add_argument("--velocity", default="oracle", help="PPC velocity source, e.g. oracle, "
+                   "'oracle:sigma_v=0.1,sigma_theta_deg=10', 'tracker:sigma_p_m=0.002'")
+    p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
+    p.add_argument("--workers", type=int, default=1, help="processes (one env each); results do not depend on it")
+    p.add_argument("--out", required=True, help="results folder (resumed if it exists)")
+    p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from movebench.runner import EvalSpec, run_eval
+
+    spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=_env_ids(args.envs),
+                    trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay,
+                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory)
+    records = run_eval(spec, args.out, workers=args.workers, progress=not args.quiet)
+    print(write_outputs(records, args.out))
+    return 0
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser("report", help="rebuild report.md / report.json / plots from a results folder")
+    p.add_argument("--results", required=True, help="folder with *.jsonl results files")
+    p.add_argument("--out", default=None, help="output folder (default: the results folder)")
+    p.add_argument("--bare", default="open_loop", help="wrapper the gains are measured against")
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from movebench.runner import load_records
+
+    records = load_records(args.results)
+    if not records:
+        raise SystemExit(f"--results: no episode records in {args.results!r} (expected *.jsonl files)")
+    print(write_outputs(records, args.out or args.results, bare_wrapper=args.bare))
+    return 0
