@@ -18,3 +18,6 @@ test: setup          ## the whole test suite
 
 bench: setup         ## latency / throughput tables (see docs/benchmarks.md)
 	$(PY) benchmarks/latency.py
+	$(PY) benchmarks/solvers_latency.py
+	$(PY) benchmarks/kinematics_throughput.py
+	$(PY) benchmarks/env_throughput.py

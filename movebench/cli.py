@@ -15,7 +15,8 @@ import sys
 from typing import Callable
 
 
-def _env_ids(spec: str) -> list[str]:
+def parse_env_ids(spec: str) -> list[str]:
+    """``'all'`` or comma-separated names (``MovingHard`` or full ids) -> MoveBench env ids."""
     from movebench.envs import ENV_IDS, ENV_SUFFIXES
 
     if spec == "all":
@@ -27,6 +28,9 @@ def _env_ids(spec: str) -> list[str]:
             raise SystemExit(f"--envs: unknown environment {part!r}; use 'all' or names from {list(ENV_SUFFIXES)}")
         out.append(env_id)
     return out
+
+
+_env_ids = parse_env_ids  # TEMPORARY alias while movebench/train.py is written (lead removes it)
 
 
 # ------------------------------------------------------------------- demos
@@ -49,7 +53,7 @@ def _cmd_demos(args) -> int:
     from movebench.demos import generate_many
 
     summaries = generate_many(
-        _env_ids(args.envs), args.count, args.out, workers=args.workers,
+        parse_env_ids(args.envs), args.count, args.out, workers=args.workers,
         obs_mode=args.obs_mode, camera_size_px=args.camera_size, shard_size=args.shard_size,
         seed_offset=args.seed_offset, progress=not args.quiet,
     )
@@ -75,9 +79,35 @@ def _cmd_replay(args) -> int:
     return 0
 
 
+def _add_eval(sub) -> None:
+    from movebench.evaluate import add_eval_parser
+
+    add_eval_parser(sub)
+
+
+def _cmd_eval(args) -> int:
+    from movebench.evaluate import cmd_eval
+
+    return cmd_eval(args)
+
+
+def _add_report(sub) -> None:
+    from movebench.evaluate import add_report_parser
+
+    add_report_parser(sub)
+
+
+def _cmd_report(args) -> int:
+    from movebench.evaluate import cmd_report
+
+    return cmd_report(args)
+
+
 SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "demos": (_add_demos, _cmd_demos),
     "replay": (_add_replay, _cmd_replay),
+    "eval": (_add_eval, _cmd_eval),
+    "report": (_add_report, _cmd_report),
 }
 
 

@@ -17,7 +17,8 @@ DEMO_ENVS = "Static,MovingHard,AccelHard,Teleport"
 
 
 def main(argv: list[str] | None = None) -> int:
-    from movebench.evaluate import _env_ids, write_outputs
+    from movebench.cli import parse_env_ids
+    from movebench.evaluate import write_outputs
     from movebench.runner import EvalSpec, run_eval
 
     p = argparse.ArgumentParser(prog="python -m movebench.demo", description=__doc__.splitlines()[0])
@@ -26,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args(argv)
-    spec = EvalSpec(policy="scripted", wrappers=("open_loop", "ppc_auto"), envs=_env_ids(args.envs),
+    spec = EvalSpec(policy="scripted", wrappers=("open_loop", "ppc_auto"), envs=tuple(parse_env_ids(args.envs)),
                     trials=args.trials)
     records = run_eval(spec, args.out, workers=args.workers)
     print(write_outputs(records, args.out))

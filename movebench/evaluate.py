@@ -64,20 +64,6 @@ def write_plots(records: Sequence[EpisodeRecord], out_dir: Path, *, bare_wrapper
     return paths
 
 
-def _env_ids(spec: str) -> tuple[str, ...]:
-    from movebench.envs import ENV_IDS, ENV_SUFFIXES
-
-    if spec == "all":
-        return tuple(ENV_IDS)
-    out = []
-    for part in (p.strip() for p in spec.split(",") if p.strip()):
-        env_id = part if part.startswith("MoveBench-") else f"MoveBench-{part}-v1"
-        if env_id not in ENV_IDS:
-            raise SystemExit(f"--envs: unknown environment {part!r}; use 'all' or names from {list(ENV_SUFFIXES)}")
-        out.append(env_id)
-    return tuple(out)
-
-
 def _wrappers(spec: str) -> tuple[str, ...]:
     if spec == "all":
         return ALL_WRAPPERS
@@ -106,9 +92,10 @@ def add_eval_parser(sub) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from movebench.cli import parse_env_ids
     from movebench.runner import EvalSpec, run_eval
 
-    spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=_env_ids(args.envs),
+    spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
                     trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay,
                     velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory)
     records = run_eval(spec, args.out, workers=args.workers, progress=not args.quiet)

@@ -279,6 +279,12 @@ _WORKER: _Worker | None = None
 def _init_worker(spec: EvalSpec) -> None:
     global _WORKER
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:  # one torch thread per worker process (learned / LeRobot policies)
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency of mani-skill
+        pass
     _WORKER = _Worker(spec)
 
 

@@ -31,13 +31,13 @@ def snapshot_from_env(env: Any, tick: int, *, images: dict | None = None) -> Sna
     return Snapshot(
         tick=tick,
         tcp_pos_m=_np(agent.tcp_pose.p),
-        tcp_axis_angle_rad=_np(e._tcp_axis_angle()),
+        tcp_axis_angle_rad=_np(e.tcp_axis_angle()),
         gripper_width_m=float(_np(agent.gripper_width[:, None])[0]),
         qpos_rad=_np(agent.robot.get_qpos())[:6],
         obj_pos_m=_np(pose.p),
         obj_quat_wxyz=_np(pose.q),
         obj_vel_reported_mps=_np(e.obj.linear_velocity),
         instruction=e.instruction,
-        holding=bool(agent.is_grasping(e.obj)[0]),
+        holding=bool(e.object_grasped()[0]),
         images=images,
     )

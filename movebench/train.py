@@ -45,7 +45,6 @@ from movebench.policies.bc import (
     features,
     object_index_of,
     param_count,
-    snapshot_from_obs,
     state_vectors_from_obs,
 )
 
@@ -410,12 +409,13 @@ def rollout(policy: Any, env_id: str, seeds: Sequence[int], *, horizon: int = 10
     """Run ``policy`` open loop (``horizon`` rows per chunk) on ``env_id`` for each seed.
 
     Uses the benchmark's :class:`movebench.wrappers.open_loop.OpenLoopWrapper` and
-    :func:`movebench.policies.bc.snapshot_from_obs`; one record per seed:
+    the runner's :func:`movebench.snapshot.snapshot_from_env`; one record per seed:
     ``seed``, ``success``, ``steps``, ``policy_calls``, ``object``.
     """
     import gymnasium as gym
 
     import movebench  # noqa: F401  (registers the ids)
+    from movebench.snapshot import snapshot_from_env
     from movebench.wrappers.open_loop import OpenLoopWrapper
 
     wrapper = OpenLoopWrapper(policy, horizon=horizon, delay_steps=delay_steps)
@@ -423,13 +423,13 @@ def rollout(policy: Any, env_id: str, seeds: Sequence[int], *, horizon: int = 10
     records = []
     try:
         for seed in seeds:
-            obs, _ = env.reset(seed=int(seed))
+            env.reset(seed=int(seed))
             wrapper.reset(int(seed))
             u = env.unwrapped
             tick, success = 0, False
             while True:
-                action = wrapper.act(snapshot_from_obs(obs, tick, u.instruction))
-                obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
+                action = wrapper.act(snapshot_from_env(env, tick))
+                _, _, terminated, truncated, info = env.step(action.astype(np.float32))
                 tick += 1
                 success = bool(info["success"][0])
                 if success or bool(terminated[0]) or bool(truncated[0]):

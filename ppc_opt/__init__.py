@@ -7,12 +7,9 @@ Public API (SPEC §1)::
                     config=None) -> Correction
 """
 from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
-try:  # TEMPORARY while the modules are being written in parallel (lead removes this guard)
-    from ppc_opt.errors import PPCError, PPCInputError
-    from ppc_opt.correct import Correction, BatchCorrection, correct, correct_batch
-    from ppc_opt.wrapper import PPC, ResetTrace
-except ImportError:  # pragma: no cover
-    pass
+from ppc_opt.correct import BatchCorrection, Correction, correct, correct_batch, identity
+from ppc_opt.errors import PPCError, PPCInputError
+from ppc_opt.wrapper import PPC, ResetTrace
 
 __all__ = [
     "CONSTRAINT_NAMES",
@@ -21,6 +18,7 @@ __all__ = [
     "BatchCorrection",
     "correct",
     "correct_batch",
+    "identity",
     "PPC",
     "ResetTrace",
     "PPCError",

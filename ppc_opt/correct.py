@@ -23,7 +23,7 @@ input rows bit for bit in every mode.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from time import perf_counter
 from typing import Callable
 
@@ -271,6 +271,18 @@ def _check_lam(lam: object) -> float:
     return _positive_float("lam", lam, "path-effort weight, dimensionless")
 
 
+def _check_lead(lead: object, cfg: PPCConfig) -> float:
+    try:
+        x = float(lead)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise PPCInputError("lead_steps", "a number of env steps >= 0", repr(lead)) from None
+    if not (math.isfinite(x) and x >= 0.0):
+        raise PPCInputError("lead_steps", "a number of env steps >= 0", x)
+    if x and cfg.second_order == "paper":
+        raise PPCInputError("lead_steps", "0 with second_order='paper' (the printed formulas have no lead)", x)
+    return x
+
+
 def _check_cap(kexec_cap: object) -> int:
     return _positive_int("kexec_cap", kexec_cap)
 
@@ -343,7 +355,7 @@ def _vmax_norm(name: str) -> str:
     norm = _NORMS.get(name)
     if norm is None:
         solver = _solver(name)
-        conic = getattr(solver, "supports_cones", solver.name == "cvxpy")
+        conic = solver.supports_cones
         norm = _NORMS[name] = "2" if conic and solver.options.get("use_cones", True) else "inf"
     return norm
 
@@ -395,6 +407,7 @@ def correct(
     lam: float | None = None,
     kexec_cap: int | None = None,
     alpha_filter: Callable[[float], float] | None = None,
+    lead_steps: float = 0.0,
 ) -> Correction:
     """Correct one action chunk for a moving target (SPEC §1-§5).
 
@@ -426,6 +439,10 @@ def correct(
         ``alpha -> alpha`` (the wrapper's Kalman filter), called once; the QP then
         keeps that alpha fixed and optimises the path channel. Not called when the
         target is static (the bit-for-bit identity path).
+    lead_steps : float
+        Env steps between the observation the chunk was planned from and the start of
+        its execution (inference latency, >= 0): the target is led by as much
+        (docs/derivation.md). Not defined for ``second_order="paper"``.
 
     Returns
     -------
@@ -458,6 +475,8 @@ def correct(
         lam = _check_lam(lam)
     if kexec_cap is not None:
         kexec_cap = _check_cap(kexec_cap)
+    if lead_steps:
+        lead_steps = _check_lead(lead_steps, cfg)
     if dp is None:
         dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K     # = mean, without its overhead
     else:
@@ -475,9 +494,10 @@ def correct(
     if accel is None and nv2 == 0.0:
         if mode == "closed":
             return _identity(chunk, ctx, kexec_cap, dp, v, None, q, t0, names)
-        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian)
+        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam)
 
-    cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter)
+    cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter,
+                      lead_steps=lead_steps)
     if mode == "closed":
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
         return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names,
@@ -493,7 +513,7 @@ def correct(
             return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names, active,
                               "ok", None, 0, perf_counter() - t0, None, None, q)
     return _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
-                     alpha_filter is not None, t0, norm)
+                     alpha_filter is not None, t0, norm, lead_steps)
 
 
 def _clamps_active(cf, ctx: _Ctx, dp: np.ndarray) -> tuple[str, ...]:
@@ -513,14 +533,22 @@ def _closed_is_qp_optimum(cf, ctx: _Ctx, names: tuple[str, ...]) -> bool:
     return True
 
 
-def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian) -> Correction:
-    """Zero target motion in qp/auto: the input rows unchanged; constraint violations recorded."""
+def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam) -> Correction:
+    """Zero target motion in qp/auto: the input rows unchanged when they meet every enabled
+    constraint (bit for bit); otherwise the closest chunk that does (the QP with alpha = 1
+    and the target at rest: its cost is the deviation from the plan), status from the QP."""
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0,
-                                 vmax_norm=_vmax_norm(ctx.cfg.backend))
+    norm = _vmax_norm(ctx.cfg.backend)
+    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0, vmax_norm=norm)
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
-    status, why = ("input_violates", f"input chunk violates {', '.join(bad)}") if bad else ("ok", None)
+    if bad:
+        cf = solve_closed(dp, v, None, ctx.cfg, lam=lam, kexec_cap=kexec_cap)
+        out = _solve_qp(chunk, v, None, dp, tcp, jp, q, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0, norm)
+        why = f"input chunk violates {', '.join(bad)}"
+        reason = why if out.fallback_reason is None else f"{why}; {out.fallback_reason}"
+        return replace(out, fallback_reason=reason)
+    status, why = "ok", None
     active = tuple(k for k, m in margins.items() if -ACTIVE_TOL <= m <= FEAS_TOL)
     return Correction(chunk[:n].copy(), 1.0, n, np.zeros((n, 3)), v, dp, "identity", names, active, status,
                       None, 0, perf_counter() - t0, why, None, q)
@@ -530,7 +558,8 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian) -> Correc
 # The QP path (SPEC §5): solve, check the real chunk, re-solve at fixed alpha, project
 
 
-def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm):
+def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
+              lead=0.0):
     T = ctx.T
     xyz = chunk[:T, :3]
     solver = _solver(cfg.backend)
@@ -542,7 +571,8 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
     reason = None
     try:
         prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
-                             alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones)
+                             alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
+                             lead_steps=lead)
         if prob.qp.n == 0:
             # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
             # the chunk at alpha_ref is still made to meet the constraints.
@@ -573,7 +603,8 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
                 # The rows were linearised around the closed form's alpha; at the
                 # QP's alpha the real chunk differs: re-solve d with alpha fixed (exact).
                 prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha,
-                                     alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones)
+                                     alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
+                                     lead_steps=lead)
                 sol = solver.solve(prob.qp, time_limit_s=limit)
                 iterations += sol.iterations
                 solver_status = sol.status

@@ -223,6 +223,7 @@ def build_problem(
     tcp: np.ndarray | None = None,
     jacobian_pinv: np.ndarray | None = None,
     with_cones: bool = True,
+    lead_steps: float = 0.0,
 ) -> PPCProblem:
     """Build the QP of SPEC §5 for window ``n``.
 
@@ -254,6 +255,9 @@ def build_problem(
         ``pinv(J_pos)``; needed by ``joint_velocity``.
     with_cones : bool
         Also build the exact ``vmax`` cones (only a conic backend reads them).
+    lead_steps : float
+        Latency lead ``L`` (env steps): the target offsets become
+        ``(j+L) v + (j+L)^2 a/2`` (docs/derivation.md), as in the closed form.
 
     Returns
     -------
@@ -286,11 +290,22 @@ def build_problem(
     ev = float(e @ v)
     qd = q[1:].reshape(n, 3)
     np.multiply(st.neg_w, v, out=qd)                                   # -(w_i v)
-    if a is None:
-        q[0] = -st.sum_j2 * ev
+    L = float(lead_steps)
+    if not L:
+        if a is None:
+            q[0] = -st.sum_j2 * ev
+        else:
+            q[0] = -(st.sum_j2 * ev + 0.5 * st.sum_j3 * float(e @ a))
+            qd -= st.w2 * (0.5 * a)                                     # -(w2_i a/2)
     else:
-        q[0] = -(st.sum_j2 * ev + 0.5 * st.sum_j3 * float(e @ a))
-        qd -= st.w2 * (0.5 * a)                                         # -(w2_i a/2)
+        # sum_{j>i} (j+L) = w_i + L (n-i);  sum_{j>i} (j+L)^2 = w2_i + 2L w_i + L^2 (n-i)
+        cnt = np.arange(n, 0, -1, dtype=float)[:, None]
+        sum_j = float(st.c.sum())
+        qd -= (L * cnt) * v
+        q[0] = -(st.sum_j2 + L * sum_j) * ev
+        if a is not None:
+            q[0] -= 0.5 * (st.sum_j3 + 2.0 * L * st.sum_j2 + L * L * sum_j) * float(e @ a)
+            qd -= (st.w2 + 2.0 * L * st.w + (L * L) * cnt) * (0.5 * a)
 
     nj = 0 if jacobian_pinv is None else jacobian_pinv.shape[0]
     rows = _rows(n, constraints if type(constraints) is tuple else tuple(constraints), nj)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -304,7 +304,14 @@ class PPC:
                     latch.reset()
                 filt.predict(math.inf)  # a reset without a measurement
                 rho, tau, lam = math.nan, False, cfg.lam
-                out = _identity(chunk, cfg, kexec_cap=None, reason=gate_reason)
+                if self.mode == "closed":
+                    out = _identity(chunk, cfg, kexec_cap=None, reason=gate_reason)
+                else:
+                    # qp/auto: the bare chunk, unless it breaks an enabled constraint
+                    # (then the closest chunk that does not; SPEC §5 "never unsafe").
+                    out = _correct(chunk, np.zeros(3), mode=self.mode, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
+                                   config=cfg)
+                    out = replace(out, bypass_reason=gate_reason)
             else:
                 m = latch.update(vt)
                 rho, tau = latch.rho, latch.tau
@@ -322,7 +329,8 @@ class PPC:
                     hook = filt.update
                 out = _correct(
                     chunk, v, mode=self.mode, accel=accel, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
-                    config=cfg, lam=lam_arg, kexec_cap=latch.cap if m else None, alpha_filter=hook)
+                    config=cfg, lam=lam_arg, kexec_cap=latch.cap if m else None, alpha_filter=hook,
+                    lead_steps=lead_steps)
                 if not filt.measured:
                     # Gain 1 (the filter output is the measurement itself), or a path of
                     # ``correct`` that did not call the hook (zero target motion): the

@@ -81,6 +81,8 @@ class Backend(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    #: Whether the backend imposes ``QPProblem.cones`` exactly (else it uses the rows they replace).
+    supports_cones: ClassVar[bool] = False
     defaults: ClassVar[dict[str, Any]] = {}
     #: Workspaces kept per instance (least recently used is dropped first). PPC
     #: alternates between a handful of window lengths, each its own structure.

@@ -67,6 +67,7 @@ class CVXPYBackend(Backend):
     """
 
     name = "cvxpy"
+    supports_cones = True
     defaults = {"use_cones": True, "tol": 1e-12, "max_iter": 200, "solver_options": {}}
 
     def _dropped(self, problem: QPProblem) -> np.ndarray:

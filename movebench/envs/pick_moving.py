@@ -315,6 +315,10 @@ class MoveBenchPickEnv(BaseEnv):
         rel = r_tcp * Rotation.from_matrix(TOOL_DOWN_ROTATION).inv()
         return torch.as_tensor(rel.as_rotvec().astype(np.float32), device=self.device)
 
+    def tcp_axis_angle(self) -> torch.Tensor:
+        """Public name of the proprio rotation (see ``_tcp_axis_angle``), (1, 3) rad."""
+        return self._tcp_axis_angle()
+
     def _gripper_width(self) -> torch.Tensor:
         width = getattr(self.agent, "gripper_width", None)
         if width is None:  # panda: two prismatic fingers, each 0..0.04 m

@@ -20,8 +20,8 @@ Inputs (:func:`features`)
     relative to the TCP comes first, and by default no absolute planar position
     enters at all (the inputs are invariant to a planar shift of the scene, as the
     oracle's decisions are; :class:`BCConfig`); orientations enter as continuous encodings
-    (rotation-matrix entries, sines and cosines of yaw multiples) because the TCP's
-    top-down axis-angle sits at |angle| ~ pi, where the vector flips sign. By default
+    (rotation-matrix entries, sines and cosines of yaw multiples), continuous
+    wherever the rotation is, whatever the reference of the proprio axis-angle. By default
     the object's *reported velocity is not an input*: a single-frame policy (a VLA
     looking at one image) cannot observe the target's motion, and the snapshot's
     velocity is a simulator privilege read only by PPC's nu_t gate. The object
@@ -52,6 +52,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from movebench.envs.pick_moving import TOOL_DOWN_ROTATION
 from movebench.policies.base import ACTION_DIM, STATE_DIM, STATE_LAYOUT, Snapshot, check_chunk
 
 #: ``policy.json``'s ``format`` value this module writes and reads.
@@ -163,7 +164,7 @@ def object_index_of(instruction: str) -> int:
 _RELATIVE_FEATURES = (
     ["obj_rel_tcp_x_m", "obj_rel_tcp_y_m", "obj_rel_tcp_z_m", "obj_rel_tcp_xy_dist_m"]
     + ["tcp_z_m", "obj_z_m"]
-    + [f"tcp_R{i}{j}" for i in range(3) for j in range(3)]
+    + [f"tcp_rot_R{i}{j}" for i in range(3) for j in range(3)]
     + ["gripper_width_m"]
     + ["obj_qw", "obj_qx", "obj_qy", "obj_qz"]
     + [f"{f}({k}*obj_yaw)" for k in (1, 2, 4) for f in ("sin", "cos")]
@@ -221,12 +222,14 @@ def features(states: np.ndarray, object_index: np.ndarray | None, config: BCConf
         raise ValueError(f"states: expected shape (N, {STATE_DIM}) (Snapshot.state_vector rows), got {s.shape}")
     n = len(s)
     rel = s[:, STATE_LAYOUT["obj_rel_tcp_m"]]
+    # the proprio axis-angle is Log(R_tcp R_ref^T) (movebench.envs.pick_moving._tcp_axis_angle)
     R = axis_angle_to_matrix(s[:, STATE_LAYOUT["tcp_axis_angle_rad"]])
+    jaw = (R @ TOOL_DOWN_ROTATION)[:, :, 1]  # TCP y axis = jaw closing axis (movebench.oracle)
+    jaw_yaw = np.arctan2(jaw[:, 1], jaw[:, 0])
     q = s[:, STATE_LAYOUT["obj_quat_wxyz"]]
     q = q * np.where(q[:, :1] < 0, -1.0, 1.0)  # q and -q are one rotation
     w, x, y, z = q.T
     obj_yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    jaw_yaw = np.arctan2(R[:, 1, 1], R[:, 0, 1])  # TCP y axis = jaw closing axis (movebench.oracle)
     tcp, obj = s[:, STATE_LAYOUT["tcp_pos_m"]], s[:, STATE_LAYOUT["obj_pos_m"]]
     cols = [
         rel, np.linalg.norm(rel[:, :2], axis=1, keepdims=True), tcp[:, 2:], obj[:, 2:],
@@ -508,15 +511,28 @@ def snapshot_from_obs(obs: Mapping[str, Any], tick: int, instruction: str = "") 
     """The :class:`Snapshot` of one env from its ``state_dict`` observation.
 
     The same mapping (:func:`state_vectors_from_obs`) builds the training inputs
-    from recorded demonstrations, so a policy sees identical features in training
-    and in closed loop. ``instruction`` is ``env.unwrapped.instruction``.
+    from recorded demonstrations; it agrees with the runner's
+    :func:`movebench.snapshot.snapshot_from_env` (tested), so a policy sees the same
+    features in training and in closed loop. ``instruction`` is
+    ``env.unwrapped.instruction``.
     """
     s = state_vectors_from_obs(obs)[0]
     L = STATE_LAYOUT
     return Snapshot(tick=tick, tcp_pos_m=s[L["tcp_pos_m"]], tcp_axis_angle_rad=s[L["tcp_axis_angle_rad"]],
                     gripper_width_m=max(0.0, float(s[L["gripper_width_m"]][0])), qpos_rad=s[L["qpos_rad"]],
                     obj_pos_m=s[L["obj_pos_m"]], obj_quat_wxyz=s[L["obj_quat_wxyz"]],
-                    obj_vel_reported_mps=s[L["obj_vel_reported_mps"]], instruction=instruction)
+                    obj_vel_reported_mps=s[L["obj_vel_reported_mps"]], instruction=instruction,
+                    holding=_holding(obs))
+
+
+def _holding(obs: Mapping[str, Any]) -> bool:
+    """``extra/is_grasped`` of the first env (False when the observation lacks it)."""
+    try:
+        x = obs["extra"]["is_grasped"]
+    except (KeyError, TypeError):
+        return False
+    a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+    return bool(a.reshape(-1)[0])
 
 
 def param_count(model: nn.Module) -> int:

@@ -37,7 +37,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from movebench.policies.base import ACTION_DIM, STATE_LAYOUT, Snapshot, check_chunk, check_chunks
+from movebench.policies.base import ACTION_DIM, STATE_LAYOUT, PolicyOutputError, Snapshot, check_chunks
 
 # LeRobot's feature names (lerobot.utils.constants).
 OBS_STATE = "observation.state"
@@ -439,7 +439,7 @@ class LeRobotChunkPolicy:
             else:
                 raw = self.policy.predict_action_chunk(batches[-1])
             if raw.ndim != 3 or raw.shape[0] != n or raw.shape[1] != self.native_chunk_size:
-                raise LeRobotCheckpointError(
+                raise PolicyOutputError(
                     f"{self.policy_type}.predict_action_chunk returned shape {tuple(raw.shape)}; expected "
                     f"({n}, {self.native_chunk_size}, {ACTION_DIM})")
             rows = raw[:, : self.chunk_size].reshape(n * self.chunk_size, raw.shape[2])

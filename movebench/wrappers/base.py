@@ -71,6 +71,8 @@ class ChunkWrapper(ABC):
         self.policy = policy
         self.chunk_size = chunk_size_of(policy)
         self.latency = LatencyModel(delay_steps, timing)
+        obs_hook = getattr(policy, "observe", None)
+        self._policy_observe = obs_hook if callable(obs_hook) else None
         g = float(initial_gripper)
         if not math.isfinite(g):
             raise ValueError(f"initial_gripper: expected a finite gripper command, got {initial_gripper!r}")
@@ -129,6 +131,10 @@ class ChunkWrapper(ABC):
         if obs.tick != t:
             raise ValueError(f"obs.tick: expected {t} (one act() per env step, in order), got {obs.tick}")
         self._observe(obs)
+        if self._policy_observe is not None:
+            # Policies with an observation history (LeRobot's diffusion queues) see
+            # every tick, not only the ticks they are queried at.
+            self._policy_observe(obs)
         pending = self.latency.poll(t)
         if pending is not None:
             self._deliver(pending, obs)

@@ -81,6 +81,10 @@ class PPCWrapper(PlanWrapper):
         simulation, as the paper); False: the gate is a jump detector.
     delay_steps : int
         Inference latency (env steps).
+    latency_lead : bool
+        Lead the target by the steps between the chunk's observation and the start of
+        its execution (``lead_steps`` of :func:`ppc_opt.correct`): the policy planned
+        for where the target was, PPC corrects for where it will be.
     warmup : bool
         Run one throw-away correction at construction so that one-time costs (the QP
         backend's lazy import and set-up: ~11 ms measured here for DAQP, against
@@ -91,7 +95,7 @@ class PPCWrapper(PlanWrapper):
                  config: PPCConfig | None = None, jacobian_fn: JacobianFn | None = None,
                  use_accel: bool = True, sim_velocity_gate: bool = True,
                  delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER,
-                 warmup: bool = True) -> None:
+                 warmup: bool = True, latency_lead: bool = True) -> None:
         super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if mode not in _MODES:
             raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
@@ -105,6 +109,7 @@ class PPCWrapper(PlanWrapper):
         self.jacobian_fn = jacobian_fn
         self.use_accel = bool(use_accel)
         self.sim_velocity_gate = bool(sim_velocity_gate)
+        self.latency_lead = bool(latency_lead)
         if self.chunk_size < self.ppc.config.T:
             raise ValueError(f"config.T: expected <= policy.chunk_size = {self.chunk_size} (rows PPC may read), "
                              f"got {self.ppc.config.T}; pass PPCConfig(T={self.chunk_size})")
@@ -134,7 +139,7 @@ class PPCWrapper(PlanWrapper):
             else {"source": type(self.velocity).__name__}
         return {**super().config(), "mode": self.mode, "ppc": json_safe(asdict(self.ppc.config)),
                 "velocity": vcfg, "jacobian": self.jacobian_fn is not None, "use_accel": self.use_accel,
-                "sim_velocity_gate": self.sim_velocity_gate}
+                "sim_velocity_gate": self.sim_velocity_gate, "latency_lead": self.latency_lead}
 
     def _reset_state(self, seed: int | None) -> None:
         super()._reset_state(seed)
@@ -163,7 +168,8 @@ class PPCWrapper(PlanWrapper):
         out = self.ppc.correct(
             rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
             obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
-            q=obs.qpos_rad, jacobian=J, v_var=float(est.var), holding=obs.holding)
+            q=obs.qpos_rad, jacobian=J, v_var=float(est.var), holding=obs.holding,
+            lead_steps=float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0)
         overhead = time.perf_counter() - t0
         trace = json_safe(asdict(self.ppc.trace[-1]))
         extra = {

@@ -104,6 +104,23 @@ def test_recorded_states_equal_the_live_snapshot_of_the_same_seed(episodes, env)
     np.testing.assert_allclose(state_vectors_from_obs(obs)[0], snap.state_vector())
 
 
+def test_obs_snapshot_agrees_with_the_runners_snapshot_mid_grasp(episodes, env):
+    # replay a demo into the grasp: the training-side mapping (from the obs dict) and the
+    # runner's (from the env) give the same state and the same holding flag
+    from movebench.snapshot import snapshot_from_env
+
+    ep = episodes[1]
+    obs, _ = env.reset(seed=ep.seed)
+    held = 0
+    for t, a in enumerate(ep.actions):
+        mine, runner = snapshot_from_obs(obs, t, env.unwrapped.instruction), snapshot_from_env(env, t)
+        np.testing.assert_allclose(mine.state_vector(), runner.state_vector(), atol=1e-6)
+        assert mine.holding == runner.holding
+        held += mine.holding
+        obs, *_ = env.step(a.astype(np.float32))
+    assert held > 0  # the replay reached the grasp
+
+
 def test_dataset_pairs_are_next_actions_padded_with_hold_rows(episodes):
     ds = build_dataset(episodes, SMALL)
     T = [len(ep.actions) for ep in episodes]

@@ -204,21 +204,28 @@ def test_ppc_on_static_target_is_the_open_loop_baseline_bit_for_bit(mode, d):
     assert len(tr) == 20 and all(t["alpha"] == 1.0 and t["k_exec"] == 10 for t in tr)
 
 
-@pytest.mark.parametrize("d, ratio", [(0, 0.6), (2, 0.7)])
+@pytest.mark.parametrize("d, ratio", [(0, 0.6), (2, 0.5)])
 def test_ppc_tracks_a_moving_target_better_than_open_loop(d, ratio):
     # 9 cm/s diagonal: the blind planner chases where the object was. Measured here
-    # (mean TCP-object distance over ticks 100-199): d = 0: bare 32.5 mm, PPC 16.5 mm;
-    # d = 2: bare 61.4 mm, PPC 35.1 mm (PPC does not see the object's motion during
-    # the inference delay, and it hands back to the bare policy inside the 30 mm grasp
-    # radius, which this point world never closes).
+    # (mean TCP-object distance over ticks 100-199; minimum over the episode):
+    # d = 0: bare 32.5 mm (min 22.4), PPC 16.5 mm (min 0.02); d = 2 ("shift" timing):
+    # bare 41.4 mm (min 19.6), PPC 16.7 mm (min 0.09), PPC without the latency lead
+    # 20.9 mm (min 6.8). PPC hands back to the bare policy inside the 30 mm grasp
+    # radius, which this point world never closes.
     v = (0.004, 0.002, 0.0)
     _, d_bare = rollout(OpenLoopWrapper(LinePolicy(), delay_steps=d), PointWorld(v_obj=v))
     w = PPCWrapper(LinePolicy(), oracle(), mode="closed", delay_steps=d)
     _, d_ppc = rollout(w, PointWorld(v_obj=v))
     assert d_ppc[100:].mean() < ratio * d_bare[100:].mean()
-    assert d_ppc.min() < 0.03 < d_bare.min() or d == 0
+    assert d_ppc.min() < 0.001 and d_bare.min() > 0.015
+    if d:
+        no_lead = PPCWrapper(LinePolicy(), oracle(), mode="closed", delay_steps=d, latency_lead=False)
+        _, d_nl = rollout(no_lead, PointWorld(v_obj=v))
+        assert d_nl[100:].mean() > 1.15 * d_ppc[100:].mean() and d_nl.min() > 0.005
     alphas = [t["alpha"] for t in w.diagnostics()["ppc_trace"]]
-    assert max(alphas) > 2.0
+    # The pace channel engages (max alpha measured: 2.3 at d = 0; 1.29 at d = 2, where
+    # the chunks start closer to the target and the lead moves part of the work to d).
+    assert max(alphas) > (2.0 if d == 0 else 1.2)
 
 
 def test_ppc_trace_and_overhead_are_recorded():

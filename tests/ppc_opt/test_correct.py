@@ -12,6 +12,7 @@ import ppc_opt
 import solvers
 from ppc_opt.closed_form import cosh_profile, solve_closed
 from ppc_opt.config import PPCConfig
+from ppc_opt.errors import PPCInputError
 from ppc_opt.correct import Correction, correct, identity
 from ppc_opt.problem import FEAS_TOL, check_constraints
 from ppc_opt.warp import warp_chunk
@@ -50,12 +51,22 @@ def test_static_target_returns_the_input_rows_bit_for_bit(mode, accel):
     assert not c.deltas.any() and c.status == "ok"
 
 
-def test_static_target_with_an_unsafe_input_chunk_is_recorded():
+@pytest.mark.parametrize("mode", ["qp", "auto"])
+def test_static_target_with_an_unsafe_input_chunk_is_made_safe(mode):
+    # SPEC §5: qp/auto never return a chunk that breaks an enabled constraint, even
+    # when the policy's own chunk does and the target is at rest.
     chunk = policy_chunk(1)
     chunk[3, 0] = 0.2                                        # 4 m/s step: violates vmax
-    c = correct(chunk, np.zeros(3), mode="qp")
-    assert c.chunk.tobytes() == chunk[:10].tobytes()
-    assert c.status == "input_violates" and "vmax" in c.fallback_reason
+    c = correct(chunk, np.zeros(3), mode=mode)
+    assert "vmax" in c.fallback_reason and c.status in ("ok", "projected")
+    cap = PPCConfig().v_max_mps * PPCConfig().dt_s
+    assert np.all(np.abs(c.chunk[:, :3]) <= cap + 1e-9)
+    assert c.alpha == 1.0
+    # Rotation and gripper are the policy's; only the offending translation changed.
+    np.testing.assert_array_equal(c.chunk[:, 3:], chunk[: c.k_exec, 3:])
+    assert np.abs(c.chunk[:, :3] - chunk[: c.k_exec, :3]).max() > 0.1
+    closed = correct(chunk, np.zeros(3), mode="closed")     # closed enforces nothing
+    assert closed.chunk.tobytes() == chunk[:10].tobytes()
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -222,3 +233,21 @@ def test_channel_ablations_hold_in_every_mode(variant, mode):
     else:
         expected = np.outer(cosh_profile(c.k_exec, 1.0), v)   # alpha fixed at 1: all of v to the path
         np.testing.assert_allclose(c.deltas, expected, rtol=1e-7, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["qp", "auto"])
+def test_latency_lead_agrees_between_closed_form_and_qp(mode):
+    chunk = policy_chunk(3)
+    v = np.array([0.002, 0.0015, 0.0])
+    closed = correct(chunk, v, mode="closed", lead_steps=2.0)
+    other = correct(chunk, v, mode=mode, lead_steps=2.0)
+    no_lead = correct(chunk, v, mode="closed")
+    assert closed.alpha > no_lead.alpha
+    assert other.alpha == pytest.approx(closed.alpha, rel=1e-6)
+    np.testing.assert_allclose(other.deltas, closed.deltas, rtol=1e-6, atol=1e-10)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), "two"])
+def test_bad_lead_is_refused(bad):
+    with pytest.raises(PPCInputError, match="lead_steps"):
+        correct(policy_chunk(1), np.array([0.001, 0.0, 0.0]), lead_steps=bad)

@@ -98,16 +98,17 @@ def test_evaluate_cost_by_hand():
 
 @settings(max_examples=300, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 16), lam=st.floats(0.1, 10.0),
-       second=st.booleans())
-def test_unconstrained_optimum_is_the_exact_closed_form(seed, n, lam, second):
-    """KKT of the unconstrained QP (numpy solve) = closed form within 1e-8 (SPEC §2 exact)."""
+       second=st.booleans(), lead=st.sampled_from([0.0, 2.0, 3.5]))
+def test_unconstrained_optimum_is_the_exact_closed_form(seed, n, lam, second, lead):
+    """KKT of the unconstrained QP (numpy solve) = closed form within 1e-8 (SPEC §2 exact),
+    with and without the latency lead."""
     rng = np.random.default_rng(seed)
     dp, v, a = random_case(rng, n, second)
     cfg = window_config(n, lam=lam, v_max_mps=100.0)
-    cf = solve_closed(dp, v, a, cfg)
+    cf = solve_closed(dp, v, a, cfg, lead_steps=lead)
     if not (1.0 < cf.alpha_raw < cfg.T / cfg.K) or cf.n != n:
         return                                              # clamped: covered by the bound test
-    prob = build_problem(np.tile(dp, (cfg.T, 1)), dp, v, a, n, cfg, (), lam=lam)
+    prob = build_problem(np.tile(dp, (cfg.T, 1)), dp, v, a, n, cfg, (), lam=lam, lead_steps=lead)
     x = np.linalg.solve(prob.qp.P, -prob.qp.q)
     alpha, deltas = prob.decode(x)
     x_cf = prob.encode(cf.alpha, cf.deltas)

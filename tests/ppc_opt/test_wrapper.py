@@ -6,6 +6,7 @@ row each env step, and a dynamics-blind chunk planner that plans a straight line
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -120,8 +121,11 @@ def test_moving_target_compresses_along_the_motion(mode):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_oracle_source_equals_the_stateless_operator(mode):
-    # v_var = 0: gain 1, no lam override, no hook: PPC adds only dp, gates and the cap
-    ppc = PPC(CFG, mode=mode)
+    # v_var = 0: gain 1, no lam override, no hook: PPC adds only dp, gates and the cap.
+    # A generous solver time limit: on a loaded machine the default 1 ms can make one of
+    # the two otherwise identical solves fall back, which is not what this test is about.
+    cfg = dataclasses.replace(CFG, solver_time_limit_s=1.0)
+    ppc = PPC(cfg, mode=mode)
     resets, _ = rollout(ppc, lambda t: np.array([0.002, 0.003, 0.0]), steps=80)
     corrected = 0
     for (chunk, v, tcp, out), tr in zip(resets, ppc.trace):
@@ -130,7 +134,7 @@ def test_oracle_source_equals_the_stateless_operator(mode):
             continue
         assert tr.kalman_gain == 1.0 and tr.lam == CFG.lam
         dp = out.dp if tr.dp_source == "tcp" else None
-        ref = ppc_opt.correct(chunk, v, mode=mode, dp=dp, tcp=tcp, config=CFG,
+        ref = ppc_opt.correct(chunk, v, mode=mode, dp=dp, tcp=tcp, config=cfg,
                               kexec_cap=CFG.T // 4 if tr.latch_m else None)
         assert (out.k_exec, out.mode_used, out.status) == (ref.k_exec, ref.mode_used, ref.status)
         if out.mode_used == "qp":
