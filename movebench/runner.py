@@ -89,6 +89,13 @@ class EvalSpec:
         if self.max_steps < 1:
             raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
         parse_velocity(self.velocity)  # validates
+        import gymnasium as gym
+
+        import movebench  # noqa: F401  (registers the envs)
+
+        unknown = [e for e in self.envs if e not in gym.registry]
+        if unknown:
+            raise ValueError(f"envs: {unknown} are not registered; MoveBench ids: {list(movebench.ENV_IDS)}")
 
     def keys(self, wrapper: str) -> list[EpisodeKey]:
         pname = policy_name(self.policy)
@@ -105,7 +112,10 @@ def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
         k, eq, v = item.partition("=")
         if not eq:
             raise ValueError(f"velocity: expected key=value pairs after ':', got {item!r} in {spec!r}")
-        kwargs[k.strip()] = float(v)
+        try:
+            kwargs[k.strip()] = float(v)
+        except ValueError:
+            raise ValueError(f"velocity: {k.strip()}={v!r} is not a number in {spec!r}") from None
     return kind, kwargs
 
 
@@ -168,6 +178,9 @@ class ChunkChecker:
     v_max_mps: float = 1.0
     dt_s: float = DT_S
     tol_m: float = 1e-9
+    tol_ratio: float = 1e-9
+    """A QP solution sits exactly on its joint-velocity bound: |qdot|/limit = 1 + 1e-16
+    is rounding, not a violation."""
 
     def check(self, q0: np.ndarray, tcp0: np.ndarray, actions: np.ndarray) -> dict[str, bool]:
         xyz = actions[:, :3]
@@ -177,7 +190,7 @@ class ChunkChecker:
         ws_ok = bool(np.all(waypoints >= self.workspace_lo_m - self.tol_m)
                      and np.all(waypoints <= self.workspace_hi_m + self.tol_m))
         vmax_ok = bool(np.all(np.abs(xyz) <= self.v_max_mps * self.dt_s + self.tol_m))
-        return {"reachability": not reach.ok, "joint_velocity": not jv.ok,
+        return {"reachability": not reach.ok, "joint_velocity": jv.max_ratio > 1.0 + self.tol_ratio,
                 "workspace": not ws_ok, "vmax": not vmax_ok}
 
 
@@ -199,7 +212,10 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
             seg.clear()
 
     try:
-        env.reset(seed=key.seed)
+        # Reconfigure (0.21 s) instead of a plain reset (3.5 ms): a plain reset leaves
+        # PhysX state from the previous episode, which made the same seed's TCP path
+        # differ by 2e-5 m with the episode order, i.e. with the worker count.
+        env.reset(seed=key.seed, options={"reconfigure": True})
         wrapper.reset(key.seed)
         for tick in range(max_steps):
             snap = snapshot_from_env(env, tick)

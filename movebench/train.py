@@ -520,19 +520,24 @@ def run(args: argparse.Namespace) -> int:
         early.save(out / WEAK_POLICY_DIR)
         policy.metadata["weak_policy"] = {"dir": str(out / WEAK_POLICY_DIR), "epoch": epoch}
     policy_dir = policy.save(out / POLICY_DIR)
-    csv_path, png_path = write_curve(history, out, title=f"BC chunk policy: {', '.join(policy.metadata['envs'])}")
+    csv_path, png_path = write_curve(history, out, title=_curve_title(policy.metadata))
     summary: dict[str, Any] = {"config": asdict(config), "train_config": asdict(tc),
                                **{k: v for k, v in policy.metadata.items() if k not in ("train_config",)},
                                "policy_dir": str(policy_dir), "curve_csv": str(csv_path), "curve_png": str(png_path)}
     if args.eval_envs:
-        from movebench.cli import _env_ids
+        from movebench.cli import parse_env_ids
 
-        summary["evaluation"] = evaluate(policy, _env_ids(args.eval_envs), args.eval_seeds,
+        summary["evaluation"] = evaluate(policy, parse_env_ids(args.eval_envs), args.eval_seeds,
                                          horizon=args.eval_horizon, delay_steps=args.eval_delay, log=log)
     (out / SUMMARY_JSON).write_text(json.dumps(summary, indent=1))
     if log:
         log(f"policy -> {policy_dir}; curve -> {png_path}; summary -> {out / SUMMARY_JSON}")
     return 0
+
+
+def _curve_title(meta: dict[str, Any]) -> str:
+    envs = ", ".join(e.removeprefix("MoveBench-").removesuffix("-v1") for e in meta["envs"])
+    return f"BC chunk policy: {meta['episodes']} demos ({envs}), {meta['parameters']:,} parameters"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -352,7 +352,8 @@ def test_mismatched_or_corrupt_checkpoints_are_refused(trained, tmp_path):
 def test_train_cli_writes_policy_curve_and_summary(demo_dir, tmp_path):
     out = tmp_path / "run"
     rc = main(["--demos", str(demo_dir), "--out", str(out), "--epochs", "3", "--batch-size", "16",
-               "--hidden-dim", "64", "--latent-dim", "2", "--val-fraction", "0.5", "--quiet"])
+               "--hidden-dim", "64", "--latent-dim", "2", "--val-fraction", "0.5", "--quiet",
+               "--eval-envs", "Static", "--eval-seeds", "1"])
     assert rc == 0
     lines = (out / "training_curve.csv").read_text().strip().splitlines()
     assert len(lines) == 1 + 3 and lines[0].startswith("epoch,")
@@ -363,6 +364,8 @@ def test_train_cli_writes_policy_curve_and_summary(demo_dir, tmp_path):
     assert BCChunkPolicy.load(out / "policy").config.hidden_dim == 64
     assert BCChunkPolicy.load(out / "policy_weak").metadata["epoch"] == 1  # epochs // 10, at least 1
     assert summary["weak_policy"]["epoch"] == 1
+    (ep,) = summary["evaluation"]["envs"][ENV_ID]["episodes"]  # one closed-loop rollout, seed 0
+    assert ep["seed"] == 0 and 1 <= ep["steps"] <= 200 and ep["policy_calls"] >= ep["steps"] // 10
 
 
 def test_add_parser_hooks_into_a_subcommand_parser(demo_dir):

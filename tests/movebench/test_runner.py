@@ -1,0 +1,164 @@
+"""The evaluation runner end to end on real MoveBench envs (SPEC §7, issue 4 acceptance)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from movebench.results import EpisodeKey, ResultsConfigMismatch, read_results
+from movebench.runner import EvalSpec, load_records, parse_velocity, policy_name, run_eval
+
+pytestmark = pytest.mark.sim
+
+SMOKE = EvalSpec(envs=("MoveBench-Static-v1", "MoveBench-MovingHard-v1"), trials=2,
+                 wrappers=("open_loop", "ppc_auto"))
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    return out, run_eval(SMOKE, out, progress=False)
+
+
+def test_smoke_evaluation_writes_one_record_per_key(smoke_run):
+    out, records = smoke_run
+    keys = [r.key for r in records]
+    assert len(keys) == len(set(keys)) == 2 * 2 * 2
+    assert {p.name for p in out.glob("*.jsonl")} == {"scripted__open_loop.jsonl", "scripted__ppc_auto.jsonl"}
+    for r in records:
+        assert r.error is None, r.error
+        assert 1 <= r.steps <= 200 and r.policy_calls >= 1
+        assert r.chunks_checked >= 1 and r.min_tcp_obj_dist_m is not None
+        assert len(r.extra["trajectory"]["tcp"]) == r.steps
+    assert load_records(out) == records
+
+
+def test_ppc_leaves_static_identical_to_the_bare_policy(smoke_run):
+    # Same seeds, same actions: the executed TCP paths coincide exactly, so do outcomes.
+    _, records = smoke_run
+    by = {(r.key.env, r.key.wrapper, r.key.seed): r for r in records}
+    for seed in range(2):
+        bare = by[("MoveBench-Static-v1", "open_loop", seed)]
+        ppc = by[("MoveBench-Static-v1", "ppc_auto", seed)]
+        assert bare.success == ppc.success and bare.steps == ppc.steps
+        assert np.array_equal(np.array(bare.extra["trajectory"]["tcp"]), np.array(ppc.extra["trajectory"]["tcp"]))
+        assert all(t["alpha"] == 1.0 for t in ppc.wrapper["ppc_trace"])
+
+
+def test_qp_auto_execute_no_chunk_violating_the_enforced_limits(smoke_run):
+    _, records = smoke_run
+    for r in records:
+        if r.key.wrapper == "ppc_auto":
+            assert r.violations["workspace"] == r.violations["vmax"] == r.violations["joint_velocity"] == 0, r.key
+
+
+def test_resume_after_a_kill_gives_the_same_records(tmp_path, smoke_run):
+    _, full = smoke_run
+    # An interrupted run: the first 3 episodes of one file, the last line cut mid-write.
+    spec = EvalSpec(envs=SMOKE.envs, trials=2, wrappers=("open_loop",))
+    partial = run_eval(EvalSpec(envs=SMOKE.envs[:1], trials=2, wrappers=("open_loop",)), tmp_path, progress=False)
+    assert len(partial) == 2
+    f = tmp_path / "scripted__open_loop.jsonl"
+    text = f.read_text()
+    f.write_text(text[: len(text) - 40])  # a killed writer: truncated last line
+    resumed = run_eval(spec, tmp_path, progress=False)
+    want = [r for r in full if r.key.wrapper == "open_loop"]
+    assert [r.key for r in resumed] == [r.key for r in want]
+    for a, b in zip(resumed, want):
+        assert (a.success, a.steps, a.policy_calls, a.violations) == (b.success, b.steps, b.policy_calls, b.violations)
+        assert a.extra["trajectory"] == b.extra["trajectory"]
+
+
+def test_results_are_identical_for_two_workers(tmp_path, smoke_run):
+    _, full = smoke_run
+    spec = EvalSpec(envs=("MoveBench-MovingHard-v1",), trials=2, wrappers=("ppc_auto",))
+    two = run_eval(spec, tmp_path, workers=2, progress=False)
+    want = [r for r in full if r.key.wrapper == "ppc_auto" and r.key.env == "MoveBench-MovingHard-v1"]
+    assert [(r.key, r.success, r.steps) for r in two] == [(r.key, r.success, r.steps) for r in want]
+    assert [r.extra["trajectory"] for r in two] == [r.extra["trajectory"] for r in want]
+
+
+def test_a_changed_configuration_is_refused(tmp_path):
+    run_eval(EvalSpec(envs=("MoveBench-Static-v1",), trials=1, wrappers=("open_loop",)), tmp_path, progress=False)
+    with pytest.raises(ResultsConfigMismatch):
+        run_eval(EvalSpec(envs=("MoveBench-Static-v1",), trials=1, wrappers=("open_loop",), delay_steps=0),
+                 tmp_path, progress=False)
+
+
+class _FailingPolicy:
+    """A real chunk policy that breaks at tick 5 (a bug in a user's policy)."""
+
+    chunk_size = 16
+
+    def reset(self, seed=None):
+        pass
+
+    def predict_chunk(self, obs):
+        if obs.tick >= 5:
+            raise RuntimeError("policy exploded")
+        return np.zeros((16, 7))
+
+
+def test_an_exception_in_an_episode_is_recorded_and_the_run_goes_on(tmp_path):
+    import gymnasium as gym
+
+    from movebench.kinematics import XArm6Kinematics
+    from movebench.runner import ChunkChecker, run_episode
+    from movebench.wrappers import make_wrapper
+
+    env = gym.make("MoveBench-Static-v1", obs_mode="state_dict", render_backend="cpu")
+    checker = ChunkChecker(XArm6Kinematics())
+    key = EpisodeKey("MoveBench-Static-v1", "failing", "fast_reinfer", 0)
+    rec = run_episode(env, make_wrapper("fast_reinfer", _FailingPolicy()), key, checker)
+    # fast re-inference queries at ticks 0, 2, 4, 6: the call at tick 6 raises after 6 steps
+    assert not rec.success and rec.error == "RuntimeError: policy exploded" and rec.steps == 6
+    # the same env runs the next episode normally
+    ok = run_episode(env, make_wrapper("open_loop", __import__("movebench.policies.scripted",
+                     fromlist=["x"]).ScriptedChunkPolicy()), EpisodeKey("MoveBench-Static-v1", "scripted",
+                     "open_loop", 0), checker)
+    assert ok.error is None and ok.success
+
+
+def test_unknown_env_is_refused_before_running():
+    with pytest.raises(ValueError, match="not registered"):
+        EvalSpec(envs=("MoveBench-NoSuchEnv-v1",), trials=1)
+
+
+def test_report_command_rebuilds_tables_and_plots(tmp_path, smoke_run, capsys):
+    from movebench.cli import main
+
+    out, _ = smoke_run
+    assert main(["report", "--results", str(out), "--out", str(tmp_path)]) == 0
+    md = (tmp_path / "report.md").read_text()
+    assert "Success rate" in md and "scripted + ppc_auto" in md
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep
+    assert (tmp_path / "plots" / "success_vs_speed.png").stat().st_size > 1000
+    assert "scripted + open_loop" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("spec, kind, kwargs", [
+    ("oracle", "oracle", {}),
+    ("oracle:sigma_v=0.1,sigma_theta_deg=10", "oracle", {"sigma_v": 0.1, "sigma_theta_deg": 10.0}),
+    ("tracker:sigma_p_m=0.002", "tracker", {"sigma_p_m": 0.002}),
+])
+def test_velocity_specs(spec, kind, kwargs):
+    assert parse_velocity(spec) == (kind, kwargs)
+
+
+@pytest.mark.parametrize("bad", ["kalman", "oracle:sigma_v", "oracle:sigma_v=x"])
+def test_bad_velocity_spec_is_refused(bad):
+    with pytest.raises(ValueError, match="velocity"):
+        parse_velocity(bad)
+
+
+def test_bad_specs_are_refused():
+    with pytest.raises(ValueError, match="wrappers"):
+        EvalSpec(envs=("MoveBench-Static-v1",), wrappers=("magic",))
+    with pytest.raises(ValueError, match="trials"):
+        EvalSpec(envs=("MoveBench-Static-v1",), trials=0)
+    assert policy_name("bc:/tmp/x/ckpt") == "bc:ckpt"
+    assert EvalSpec(envs=("MoveBench-Static-v1",), trials=2).keys("open_loop") == [
+        EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 0),
+        EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 1)]
