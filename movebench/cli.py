@@ -3,6 +3,9 @@
     movebench demos --envs MovingHard,Teleport --count 1000 --out demos/
     movebench demos --envs all --count 1000 --out demos/ --workers 2
     movebench replay demos/MoveBench-MovingHard-v1.h5 [ManiSkill replay options...]
+    movebench train --demos demos/ --out ckpt/bc
+    movebench eval --policy scripted --wrappers open_loop,ppc_auto --envs all --trials 100 --out runs/x
+    movebench report --results runs/x
 
 A subcommand is a function ``_cmd_<name>(args)`` plus an ``_add_<name>(subparsers)``
 that declares its arguments; register both in ``SUBCOMMANDS``.
@@ -28,9 +31,6 @@ def parse_env_ids(spec: str) -> list[str]:
             raise SystemExit(f"--envs: unknown environment {part!r}; use 'all' or names from {list(ENV_SUFFIXES)}")
         out.append(env_id)
     return out
-
-
-_env_ids = parse_env_ids  # TEMPORARY alias while movebench/train.py is written (lead removes it)
 
 
 # ------------------------------------------------------------------- demos
@@ -103,11 +103,24 @@ def _cmd_report(args) -> int:
     return cmd_report(args)
 
 
+def _add_train(sub) -> None:
+    from movebench.train import add_parser
+
+    add_parser(sub)
+
+
+def _cmd_train(args) -> int:
+    from movebench.train import run
+
+    return run(args)
+
+
 SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "demos": (_add_demos, _cmd_demos),
     "replay": (_add_replay, _cmd_replay),
     "eval": (_add_eval, _cmd_eval),
     "report": (_add_report, _cmd_report),
+    "train": (_add_train, _cmd_train),
 }
 
 

@@ -340,8 +340,9 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1,
                               "obs_mode": "state_dict"})
         files[w] = ResultsFile(results_path(out, spec, w), cfg)
         todo.extend(files[w].pending(spec.keys(w)))
-    # Interleave wrappers per (env, seed) so a partial run compares methods on the same seeds.
-    todo.sort(key=lambda k: (k.env, k.seed, k.wrapper))
+    # Seed-major, every env and wrapper per seed: a partial run already compares every
+    # method on every env over the same seeds.
+    todo.sort(key=lambda k: (k.seed, k.env, k.wrapper))
     try:
         _execute(todo, spec, files, workers, progress, on_record)
     finally:

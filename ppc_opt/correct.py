@@ -78,10 +78,9 @@ class Correction:
         constraints: solver tolerance or the warp's nonlinearity); ``"fallback"``
         (solver failed, the projected closed form satisfies every constraint);
         ``"unsatisfiable"`` (no chunk meets every enabled constraint: the least unsafe
-        one is returned, ``fallback_reason`` says which constraint);
-        ``"input_violates"`` (zero target motion: the input rows are returned
-        unchanged although they violate an enabled constraint, named in
-        ``fallback_reason``).
+        one is returned, ``fallback_reason`` says which constraint). With zero target
+        motion and an input chunk that breaks a constraint, ``fallback_reason`` starts
+        with ``"input chunk violates ..."``.
     solver_status : str or None
         The backend's status of the last solve (None: no solve).
     iterations : int
