@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from movebench.grasp import clip_norm, grasp_heights, jaw_yaw_error
 from movebench.robot import XARM6_UID
 
 GRIPPER_OPEN = 1.0
@@ -62,16 +63,6 @@ class OracleConfig:
     close_timeout_steps: int = 14
     lift_height_m: float = 0.08
     """TCP rise above the grasp height at the end of the lift."""
-
-
-def _wrap(angle: float, period: float) -> float:
-    """Wrap ``angle`` to ``[-period/2, period/2)``."""
-    return (angle + period / 2) % period - period / 2
-
-
-def _yaw_of(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 class Oracle:
@@ -122,16 +113,7 @@ class Oracle:
             self.phase, self._phase_steps = phase, 0
 
     def _yaw_command(self, q_obj: np.ndarray, r_tcp: np.ndarray) -> float:
-        spec = self.env.object_spec
-        period = spec.yaw_symmetry_rad
-        if period == 0.0:
-            return 0.0
-        yaw_obj = _yaw_of(q_obj)
-        # close across the narrow side: along the object's x axis if x is narrower
-        sx, sy = spec.size_m[0], spec.size_m[1]
-        desired = yaw_obj if sx <= sy else yaw_obj + np.pi / 2
-        closing = np.arctan2(r_tcp[1, 1], r_tcp[0, 1])  # TCP y axis = jaw closing axis
-        err = _wrap(desired - closing, period)
+        err = jaw_yaw_error(self.env.object_spec, q_obj, r_tcp)
         return float(np.clip(self.config.yaw_gain * err, -0.15, 0.15))
 
     # -------------------------------------------------------------------- act
@@ -151,10 +133,9 @@ class Oracle:
         horizon = c.lead_steps * dt
         pred = p_obj + v_obj * horizon + 0.5 * accel * horizon**2
 
-        top = spec.half_extents_m[2] * 2
-        z_table = p_obj[2] - spec.half_extents_m[2]
-        z_grasp = max(p_obj[2], z_table + c.fingertip_below_tcp_m + c.table_clearance_m)
-        z_hover = z_table + top + c.hover_clearance_m + c.fingertip_below_tcp_m
+        z_grasp, z_hover = grasp_heights(spec, float(p_obj[2]), fingertip_below_tcp_m=c.fingertip_below_tcp_m,
+                                         table_clearance_m=c.table_clearance_m,
+                                         hover_clearance_m=c.hover_clearance_m)
         xy_err = float(np.linalg.norm(pred[:2] - p_tcp[:2]))
         rz = self._yaw_command(q_obj, r_tcp)
         yaw_ok = abs(rz) < c.yaw_gain * c.yaw_tol_rad
@@ -194,17 +175,12 @@ class Oracle:
         self._phase_steps += 1
 
         delta = target - p_tcp
-        delta[:2] = _clip_norm(delta[:2], step_cap)
+        delta[:2] = clip_norm(delta[:2], step_cap)
         delta[2] = float(np.clip(delta[2], -max(step_cap, c.descend_step_m), max(step_cap, c.lift_step_m)))
         if self.phase in ("close", "lift"):
             rz = 0.0
         action = np.array([delta[0], delta[1], delta[2], 0.0, 0.0, rz, gripper], dtype=np.float32)
         return action
-
-
-def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v if n <= cap else v * (cap / n)
 
 
 @dataclass(frozen=True)

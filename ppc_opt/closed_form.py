@@ -303,7 +303,10 @@ def solve_closed(
         # First-order t without lead does not depend on n; with acceleration or a lead
         # it does (kappa(n), mu(n)), and n = K_exec(alpha): iterate to a consistent
         # (n, t), shrinking n only, so the loop ends (usually after one pass).
-        t_raw = _t_raw(cfg, dp, v, None, dp_norm2, H, lam)
+        if cfg.alpha_cos_theta:  # the hot path, inlined: t = dp.v / |dp|^2
+            t_raw = float(dp @ v) / dp_norm2
+        else:
+            t_raw = _t_raw(cfg, dp, v, None, dp_norm2, H, lam)
         n = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
         if a is not None or lead:
             t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam, lead)
@@ -331,13 +334,14 @@ def solve_closed(
         deltas = _paper_deltas(cfg, dp, v, a, dp_norm2, n, lam, pace_on)
     else:
         base = v if not cfg.delta_perp_projection else residual
-        deltas = np.outer(_profile(cfg.path_profile, n, lam), base)
+        # Broadcasting, not np.outer (which re-validates and ravels its inputs).
+        deltas = _profile(cfg.path_profile, n, lam)[:, None] * base
         if a is not None or lead:
             wc = window_coefficients(n, lam)
             if lead:
-                deltas += np.outer(lead * wc.g0, v)
+                deltas += (lead * wc.g0)[:, None] * v
             if a is not None:
-                deltas += np.outer(wc.g2 + 2.0 * lead * wc.g1 + lead * lead * wc.g0, 0.5 * a)
+                deltas += (wc.g2 + 2.0 * lead * wc.g1 + lead * lead * wc.g0)[:, None] * (0.5 * a)
     return ClosedForm(alpha=alpha, alpha_raw=1.0 + t_raw, n=n, t=t, deltas=deltas, residual=residual)
 
 

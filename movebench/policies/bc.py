@@ -96,10 +96,10 @@ class BCConfig:
         Also feed the TCP's and the object's absolute xy (m) and the joint positions
         (rad). Off by default: the inputs are then invariant to a planar translation
         of the scene, as the oracle's decisions are. With absolute positions a
-        velocity-blind model trained on moving-target demonstrations learns a
+        velocity-blind model trained on moving-target demonstrations can fit a
         spurious position-dependent drift (moving objects start upstream of the
-        spawn square, so their position predicts their heading) and misses static
-        objects (docs/learned_policy.md).
+        spawn square, so their position predicts their heading); measurements in
+        docs/learned_policy.md.
     """
 
     chunk_size: int = 16

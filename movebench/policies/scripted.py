@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from movebench.grasp import clip_norm, grasp_heights, jaw_yaw_error
 from movebench.objects import ObjectSpec, object_by_name
 from movebench.policies.base import ACTION_DIM, Snapshot
 
@@ -62,30 +63,6 @@ def _rotation_from_axis_angle(r: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
 
 
-def _yaw_of(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(angle: float, period: float) -> float:
-    return (angle + period / 2.0) % period - period / 2.0
-
-
-def jaw_yaw_error(spec: ObjectSpec, obj_quat_wxyz: np.ndarray, tcp_rot: np.ndarray) -> float:
-    """Yaw (rad, about world z) that turns the jaw's closing axis across the object's narrow side.
-
-    The closing axis is the TCP's y axis (docs/robot.md). Round objects: 0.
-    """
-    period = spec.yaw_symmetry_rad
-    if period == 0.0:
-        return 0.0
-    yaw_obj = _yaw_of(obj_quat_wxyz)
-    sx, sy = spec.size_m[0], spec.size_m[1]
-    desired = yaw_obj if sx <= sy else yaw_obj + math.pi / 2.0
-    closing = math.atan2(tcp_rot[1, 1], tcp_rot[0, 1])
-    return _wrap(desired - closing, period)
-
-
 def _object_from_instruction(instruction: str) -> ObjectSpec:
     prefix, suffix = "Pick up the ", "."
     if not (instruction.startswith(prefix) and instruction.endswith(suffix)):
@@ -121,10 +98,9 @@ class ScriptedChunkPolicy:
         c = self.config
         spec = _object_from_instruction(obs.instruction)
         p_obj = obs.obj_pos_m
-        half = spec.half_extents_m
-        z_table = float(p_obj[2] - half[2])
-        z_grasp = max(float(p_obj[2]), z_table + c.fingertip_below_tcp_m + c.table_clearance_m)
-        z_hover = z_table + 2.0 * float(half[2]) + c.hover_clearance_m + c.fingertip_below_tcp_m
+        z_grasp, z_hover = grasp_heights(spec, float(p_obj[2]), fingertip_below_tcp_m=c.fingertip_below_tcp_m,
+                                         table_clearance_m=c.table_clearance_m,
+                                         hover_clearance_m=c.hover_clearance_m)
         yaw_err = jaw_yaw_error(spec, obs.obj_quat_wxyz, _rotation_from_axis_angle(obs.tcp_axis_angle_rad))
 
         p = obs.tcp_pos_m.copy()
@@ -157,7 +133,7 @@ class ScriptedChunkPolicy:
             if phase == "approach":
                 target = np.array([p_obj[0], p_obj[1], z_hover])
                 step = target - p
-                step[:2] = _clip_norm(step[:2], c.approach_step_m)
+                step[:2] = clip_norm(step[:2], c.approach_step_m)
                 step[2] = float(np.clip(step[2], -c.approach_step_m, c.approach_step_m))
                 rz = float(np.clip(c.yaw_gain * yaw_err, -c.yaw_step_max_rad, c.yaw_step_max_rad))
                 gripper = GRIPPER_OPEN
@@ -168,7 +144,7 @@ class ScriptedChunkPolicy:
                 dz = min(c.descend_step_m, max(0.5 * (p[2] - z_grasp), c.descend_min_step_m))
                 target = np.array([p_obj[0], p_obj[1], max(z_grasp, p[2] - dz)])
                 step = target - p
-                step[:2] = _clip_norm(step[:2], c.approach_step_m)
+                step[:2] = clip_norm(step[:2], c.approach_step_m)
                 rz = float(np.clip(c.yaw_gain * yaw_err, -c.yaw_step_max_rad, c.yaw_step_max_rad))
                 gripper = GRIPPER_OPEN
             elif phase == "close":
@@ -184,8 +160,3 @@ class ScriptedChunkPolicy:
             p = p + step
             yaw_err -= rz
         return chunk
-
-
-def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v if n <= cap else v * (cap / n)
