@@ -82,6 +82,8 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--trials", type=int, default=100, help="seeds per environment (protocol: 100)")
     p.add_argument("--seed-offset", type=int, default=0, help="first seed (protocol: 0)")
     p.add_argument("--delay", type=int, default=2, help="inference latency in env steps (0 = free)")
+    p.add_argument("--timing", default="shift", choices=("shift", "drop"),
+                   help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
     p.add_argument("--velocity", default="oracle", help="PPC velocity source, e.g. oracle, "
                    "'oracle:sigma_v=0.1,sigma_theta_deg=10', 'tracker:sigma_p_m=0.002'")
     p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
@@ -96,7 +98,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from movebench.runner import EvalSpec, run_eval
 
     spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
-                    trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay,
+                    trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay, timing=args.timing,
                     velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory)
     records = run_eval(spec, args.out, workers=args.workers, progress=not args.quiet)
     print(write_outputs(records, args.out))

@@ -56,6 +56,8 @@ class EvalSpec:
         First seed (protocol: 0; demonstrations use disjoint seeds).
     delay_steps : int
         Inference latency d (env steps) for every wrapper.
+    timing : {"shift", "drop"}
+        How a late chunk's rows are timed (:mod:`movebench.latency`).
     velocity : str
         PPC's velocity source: ``"oracle"``, ``"oracle:sigma_v=0.1,sigma_theta_deg=10"``
         or ``"tracker:sigma_p_m=0.002"`` (keyword arguments of
@@ -72,6 +74,7 @@ class EvalSpec:
     trials: int = 100
     seed_offset: int = 0
     delay_steps: int = 2
+    timing: str = "shift"
     velocity: str = "oracle"
     max_steps: int = MAX_STEPS
     keep_trajectory: bool = True
@@ -86,6 +89,10 @@ class EvalSpec:
             raise ValueError(f"trials: expected an int >= 1, got {self.trials}")
         if self.delay_steps < 0:
             raise ValueError(f"delay_steps: expected an int >= 0 (env steps), got {self.delay_steps}")
+        from movebench.latency import TIMINGS
+
+        if self.timing not in TIMINGS:
+            raise ValueError(f"timing: expected one of {TIMINGS}, got {self.timing!r}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
         parse_velocity(self.velocity)  # validates
@@ -282,7 +289,7 @@ def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
     """The wrapper ``name`` around ``policy`` with the run's latency and velocity source."""
     from movebench.wrappers import make_wrapper
 
-    kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps}
+    kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps, "timing": spec.timing}
     if name.startswith("ppc_"):
         kwargs["velocity"] = make_velocity(spec.velocity)
         kwargs["jacobian_fn"] = kin.jacobian_pos
