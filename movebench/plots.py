@@ -84,7 +84,7 @@ def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str |
         ax.set_ylabel("y (m)")
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(f"{bare.key.env}, {bare.key.policy}, seed {bare.key.seed}: top-down view")
