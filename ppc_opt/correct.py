@@ -30,7 +30,7 @@ from typing import Callable
 import numpy as np
 
 from ppc_opt.closed_form import DP_EPS_M, k_exec, solve_closed, solve_closed_batch
-from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+from ppc_opt.config import PPCConfig
 from ppc_opt.errors import PPCInputError
 from ppc_opt.problem import (
     ACTIVE_TOL,
@@ -40,10 +40,26 @@ from ppc_opt.problem import (
     pinv_position_jacobian,
     project_steps,
 )
+from ppc_opt.validation import (
+    CHUNK_UNITS,
+    DEFAULT_CONFIG,
+    Context,
+    backend,
+    check_batch_vec,
+    check_cap,
+    check_chunk,
+    check_jacobian,
+    check_lam,
+    check_lead,
+    check_q,
+    check_vec3,
+    context,
+    resolve_constraints,
+    vmax_norm,
+)
 from ppc_opt.warp import warp_batch, warp_chunk, warp_xyz
 
 MODES = ("closed", "qp", "auto")
-_CHUNK_UNITS = "(m/step, rad/step, gripper)"
 _EMPTY: tuple[str, ...] = ()
 _CLAMPS = ("pace_floor", "chunk_budget")
 _add_reduce = np.add.reduce
@@ -139,224 +155,7 @@ class BatchCorrection:
 
 
 # ---------------------------------------------------------------------------
-# Config validation, once per config object
-
-
-class _Ctx:
-    """What a validated config implies (cached per config object)."""
-
-    __slots__ = ("cfg", "T", "K", "H", "vcap", "vcap2", "explicit", "alpha_max")
-
-    def __init__(self, cfg: PPCConfig):
-        self.cfg = cfg
-        self.T, self.K, self.H = cfg.T, cfg.K, cfg.H_eff
-        self.vcap = cfg.v_max_mps * cfg.dt_s
-        self.vcap2 = self.vcap * self.vcap
-        self.explicit = None if cfg.constraints == "default" else tuple(cfg.constraints)
-        self.alpha_max = cfg.T / cfg.K
-
-
-_DEFAULT_CONFIG = PPCConfig()
-_CTX: dict[int, _Ctx] = {}
-
-
-def _positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise PPCInputError(name, "an integer >= 1 (env steps)", repr(value))
-    return int(value)
-
-
-def _positive_float(name: str, value: object, unit: str) -> float:
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value)) from None
-    if not (math.isfinite(f) and f > 0):
-        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value))
-    return f
-
-
-def validate_config(cfg: PPCConfig) -> None:
-    """Raise :class:`PPCInputError` naming the first invalid field of ``cfg``."""
-    if not isinstance(cfg, PPCConfig):
-        raise PPCInputError("config", "a ppc_opt.PPCConfig or None", type(cfg).__name__)
-    T = _positive_int("config.T", cfg.T)
-    K = _positive_int("config.K", cfg.K)
-    H = _positive_int("config.H_eff", cfg.H_eff)
-    if not K <= H <= T:
-        raise PPCInputError("config.K/H_eff/T", "K <= H_eff <= T (env steps)", f"K={K}, H_eff={H}, T={T}")
-    _positive_float("config.lam", cfg.lam, "dimensionless")
-    _positive_float("config.dt_s", cfg.dt_s, "s")
-    _positive_float("config.v_max_mps", cfg.v_max_mps, "m/s")
-    if cfg.second_order not in ("exact", "paper", "off"):
-        raise PPCInputError("config.second_order", "'exact', 'paper' or 'off'", repr(cfg.second_order))
-    if cfg.path_profile not in ("optimal", "linear"):
-        raise PPCInputError("config.path_profile", "'optimal' or 'linear'", repr(cfg.path_profile))
-    if cfg.dp_source not in ("tcp", "chunk"):
-        raise PPCInputError("config.dp_source", "'tcp' or 'chunk'", repr(cfg.dp_source))
-    if cfg.constraints != "default":
-        names = cfg.constraints
-        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
-            raise PPCInputError("config.constraints", f"'default' or a tuple of names from {CONSTRAINT_NAMES}",
-                                repr(names))
-        unknown = [n for n in names if n not in CONSTRAINT_NAMES]
-        if unknown:
-            raise PPCInputError("config.constraints", f"names from {CONSTRAINT_NAMES}", f"unknown {unknown}")
-    lo = np.asarray(cfg.workspace_lo_m, dtype=float)
-    hi = np.asarray(cfg.workspace_hi_m, dtype=float)
-    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise PPCInputError("config.workspace_lo_m/hi_m", "two finite (3,) corners (m)",
-                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
-    if not np.all(lo < hi):
-        raise PPCInputError("config.workspace_lo_m/hi_m", "lo < hi in every axis (m)",
-                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
-    qd = np.asarray(cfg.qdot_max_radps, dtype=float)
-    if qd.ndim != 1 or qd.size == 0 or not np.all(np.isfinite(qd)) or not np.all(qd > 0):
-        raise PPCInputError("config.qdot_max_radps", "a non-empty tuple of finite limits > 0 (rad/s)",
-                            repr(cfg.qdot_max_radps))
-    if not isinstance(cfg.backend, str) or not cfg.backend:
-        raise PPCInputError("config.backend", "a backend name (str), see solvers.available()", repr(cfg.backend))
-    if cfg.solver_time_limit_s is not None:
-        _positive_float("config.solver_time_limit_s", cfg.solver_time_limit_s, "s")
-
-
-def _context(cfg: PPCConfig) -> _Ctx:
-    ctx = _CTX.get(id(cfg))
-    if ctx is not None and ctx.cfg is cfg:
-        return ctx
-    validate_config(cfg)
-    if len(_CTX) > 256:
-        _CTX.clear()
-    ctx = _CTX[id(cfg)] = _Ctx(cfg)
-    return ctx
-
-
-# ---------------------------------------------------------------------------
-# Input checks (cheap on the hot path: one shape test, one finiteness test)
-
-
-def _as_float_array(name: str, x: object, expected: str) -> np.ndarray:
-    if type(x) is np.ndarray and x.dtype == np.float64:
-        return x
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise PPCInputError(name, expected, type(x).__name__) from None
-    return arr
-
-
-def _check_chunk(chunk: object, T: int, name: str = "chunk") -> np.ndarray:
-    expected = f"shape (T_policy >= {T}, 7) in {_CHUNK_UNITS}"
-    arr = _as_float_array(name, chunk, expected)
-    if arr.ndim != 2 or arr.shape[1] != 7 or arr.shape[0] < T:
-        raise PPCInputError(name, expected, arr.shape)
-    # One reduction instead of isfinite + all; a sum that overflows is re-checked.
-    if not math.isfinite(_add_reduce(arr, axis=None)) and not np.isfinite(arr).all():
-        raise PPCInputError(name, f"finite values {_CHUNK_UNITS}", "NaN or inf")
-    return arr
-
-
-def _check_vec3(name: str, x: object, unit: str) -> np.ndarray:
-    expected = f"shape (3,) in {unit}"
-    arr = _as_float_array(name, x, expected)
-    if arr.shape != (3,):
-        raise PPCInputError(name, expected, arr.shape)
-    if not (math.isfinite(arr[0]) and math.isfinite(arr[1]) and math.isfinite(arr[2])):
-        raise PPCInputError(name, f"finite values in {unit}", arr.tolist())
-    return arr
-
-
-def _check_lam(lam: object) -> float:
-    return _positive_float("lam", lam, "path-effort weight, dimensionless")
-
-
-def _check_lead(lead: object, cfg: PPCConfig) -> float:
-    try:
-        x = float(lead)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise PPCInputError("lead_steps", "a number of env steps >= 0", repr(lead)) from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise PPCInputError("lead_steps", "a number of env steps >= 0", x)
-    if x and cfg.second_order == "paper":
-        raise PPCInputError("lead_steps", "0 with second_order='paper' (the printed formulas have no lead)", x)
-    return x
-
-
-def _check_cap(kexec_cap: object) -> int:
-    return _positive_int("kexec_cap", kexec_cap)
-
-
-def _check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
-    nj = len(cfg.qdot_max_radps)
-    expected = f"shape (3, {nj}) position Jacobian (m/rad), one column per config.qdot_max_radps entry"
-    arr = _as_float_array("jacobian", jacobian, expected)
-    if arr.shape != (3, nj):
-        raise PPCInputError("jacobian", expected, arr.shape)
-    if not np.isfinite(arr).all():
-        raise PPCInputError("jacobian", "finite values (m/rad)", "NaN or inf")
-    return arr
-
-
-def _check_q(q: object) -> np.ndarray:
-    arr = _as_float_array("q", q, "a 1-D joint state (rad)")
-    if arr.ndim != 1 or not np.isfinite(arr).all():
-        raise PPCInputError("q", "a finite 1-D joint state (rad)", arr.shape if arr.ndim != 1 else "NaN or inf")
-    return arr
-
-
-def _resolve_constraints(ctx: _Ctx, tcp, jacobian) -> tuple[str, ...]:
-    if ctx.explicit is None:
-        names = ("pace_floor", "chunk_budget", "vmax")
-        if tcp is not None:
-            names += ("workspace",)
-        if jacobian is not None:
-            names += ("joint_velocity",)
-        return names
-    names = ctx.explicit
-    if "workspace" in names and tcp is None:
-        raise PPCInputError("tcp", "a (3,) TCP position (m): the 'workspace' constraint is enabled", None)
-    if "joint_velocity" in names and jacobian is None:
-        raise PPCInputError("jacobian", "a (3, n_joints) position Jacobian: the 'joint_velocity' "
-                            "constraint is enabled", None)
-    return names
-
-
-# ---------------------------------------------------------------------------
-# Solvers (one reusable instance per backend name: persistent workspaces)
-
-_SOLVERS: dict[str, object] = {}
-
-
-def _solver(name: str):
-    s = _SOLVERS.get(name)
-    if s is None:
-        import solvers
-        from solvers.errors import SolverError
-
-        try:
-            s = solvers.get(name)
-        except SolverError as exc:
-            raise PPCInputError("config.backend", f"an installed QP backend, one of {solvers.installed()}",
-                                f"{name!r} ({exc})") from exc
-        _SOLVERS[name] = s
-    return s
-
-
-# ---------------------------------------------------------------------------
 # Public API
-
-
-_NORMS: dict[str, str] = {}
-
-
-def _vmax_norm(name: str) -> str:
-    """``"2"`` when the backend imposes the exact speed cones (CVXPY), else ``"inf"`` (the box)."""
-    norm = _NORMS.get(name)
-    if norm is None:
-        solver = _solver(name)
-        conic = solver.supports_cones
-        norm = _NORMS[name] = "2" if conic and solver.options.get("use_cones", True) else "inf"
-    return norm
 
 
 def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: int | None = None,
@@ -376,11 +175,11 @@ def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: i
         Recorded as ``bypass_reason``.
     """
     t0 = perf_counter()
-    cfg = _DEFAULT_CONFIG if config is None else config
-    ctx = _context(cfg)
-    chunk = _check_chunk(chunk, ctx.T)
+    cfg = DEFAULT_CONFIG if config is None else config
+    ctx = context(cfg)
+    chunk = check_chunk(chunk, ctx.T)
     if kexec_cap is not None:
-        kexec_cap = _check_cap(kexec_cap)
+        kexec_cap = check_cap(kexec_cap)
     dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K
     return _identity(chunk, ctx, kexec_cap, dp, np.zeros(3), reason, q, t0)
 
@@ -453,40 +252,38 @@ def correct(
         Naming the argument, for any invalid input or config.
     """
     t0 = perf_counter()
-    cfg = _DEFAULT_CONFIG if config is None else config
-    ctx = _CTX.get(id(cfg))
-    if ctx is None or ctx.cfg is not cfg:
-        ctx = _context(cfg)
+    cfg = DEFAULT_CONFIG if config is None else config
+    ctx = context(cfg)
     T = ctx.T
-    chunk = _check_chunk(chunk, T)
+    chunk = check_chunk(chunk, T)
     if type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != (3,):
-        v = _check_vec3("v", v, "m/step")
+        v = check_vec3("v", v, "m/step")
     nv2 = float(v @ v)
     if not math.isfinite(nv2):               # NaN/inf (or |v| > 1e154: also not a target motion)
         raise PPCInputError("v", "finite values in m/step", v.tolist())
     if mode not in MODES:
         raise PPCInputError("mode", f"one of {MODES}", repr(mode))
     if accel is not None:
-        accel = _check_vec3("accel", accel, "m/step^2")
+        accel = check_vec3("accel", accel, "m/step^2")
         if cfg.second_order == "off" or not accel.any():
             accel = None
     if lam is not None:
-        lam = _check_lam(lam)
+        lam = check_lam(lam)
     if kexec_cap is not None:
-        kexec_cap = _check_cap(kexec_cap)
+        kexec_cap = check_cap(kexec_cap)
     if lead_steps:
-        lead_steps = _check_lead(lead_steps, cfg)
+        lead_steps = check_lead(lead_steps, cfg)
     if dp is None:
         dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K     # = mean, without its overhead
     else:
-        dp = _check_vec3("dp", dp, "m/step")
+        dp = check_vec3("dp", dp, "m/step")
     if tcp is not None:
-        tcp = _check_vec3("tcp", tcp, "m")
+        tcp = check_vec3("tcp", tcp, "m")
     if jacobian is not None:
-        jacobian = _check_jacobian(jacobian, cfg)
+        jacobian = check_jacobian(jacobian, cfg)
     if q is not None:
-        q = _check_q(q)
-    names = _resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
+        q = check_q(q)
+    names = resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
 
     if nv2 > ctx.vcap2:
         v = v * (ctx.vcap / math.sqrt(nv2))
@@ -503,7 +300,7 @@ def correct(
                           _clamps_active(cf, ctx, dp), "ok", None, 0, perf_counter() - t0, None, None, q)
 
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    norm = _vmax_norm(cfg.backend)
+    norm = vmax_norm(cfg.backend)
     if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
         margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
@@ -515,7 +312,7 @@ def correct(
                      alpha_filter is not None, t0, norm, lead_steps)
 
 
-def _clamps_active(cf, ctx: _Ctx, dp: np.ndarray) -> tuple[str, ...]:
+def _clamps_active(cf, ctx: Context, dp: np.ndarray) -> tuple[str, ...]:
     if cf.alpha_raw < 1.0:
         return ("pace_floor",)
     if cf.alpha_raw > ctx.alpha_max:
@@ -523,7 +320,7 @@ def _clamps_active(cf, ctx: _Ctx, dp: np.ndarray) -> tuple[str, ...]:
     return _EMPTY
 
 
-def _closed_is_qp_optimum(cf, ctx: _Ctx, names: tuple[str, ...]) -> bool:
+def _closed_is_qp_optimum(cf, ctx: Context, names: tuple[str, ...]) -> bool:
     """The closed form clamps alpha to [1, T/K]: optimal only if those bounds are enabled when hit."""
     if cf.alpha_raw < 1.0 and cf.alpha == 1.0 and "pace_floor" not in names:
         return False
@@ -538,7 +335,7 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam) -> C
     and the target at rest: its cost is the deviation from the plan), status from the QP."""
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    norm = _vmax_norm(ctx.cfg.backend)
+    norm = vmax_norm(ctx.cfg.backend)
     margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0, vmax_norm=norm)
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
@@ -561,7 +358,7 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
               lead=0.0):
     T = ctx.T
     xyz = chunk[:T, :3]
-    solver = _solver(cfg.backend)
+    solver = backend(cfg.backend)
     cones = norm == "2"
     limit = cfg.solver_time_limit_s
     n = cf.n
@@ -630,7 +427,7 @@ def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, 
                      norm)
 
 
-def _clip_alpha(alpha: float, ctx: _Ctx, names: tuple[str, ...]) -> float:
+def _clip_alpha(alpha: float, ctx: Context, names: tuple[str, ...]) -> float:
     """Remove solver-tolerance excursions past the enabled pace bounds."""
     if "pace_floor" in names and alpha < 1.0:
         alpha = 1.0
@@ -713,27 +510,27 @@ def correct_batch(
     BatchCorrection
     """
     t0 = perf_counter()
-    cfg = _DEFAULT_CONFIG if config is None else config
-    ctx = _context(cfg)
+    cfg = DEFAULT_CONFIG if config is None else config
+    ctx = context(cfg)
     T = ctx.T
-    expected = f"shape (B, T_policy >= {T}, 7) NumPy array in {_CHUNK_UNITS}"
+    expected = f"shape (B, T_policy >= {T}, 7) NumPy array in {CHUNK_UNITS}"
     if not isinstance(chunks, np.ndarray):
         raise PPCInputError("chunks", expected, type(chunks).__name__)
     chunks = np.asarray(chunks, dtype=float)
     if chunks.ndim != 3 or chunks.shape[2] != 7 or chunks.shape[1] < T or chunks.shape[0] < 1:
         raise PPCInputError("chunks", expected, chunks.shape)
     if not np.isfinite(chunks).all():
-        raise PPCInputError("chunks", f"finite values {_CHUNK_UNITS}", "NaN or inf")
+        raise PPCInputError("chunks", f"finite values {CHUNK_UNITS}", "NaN or inf")
     B = chunks.shape[0]
-    v = _check_batch_vec("v", v, B, "m/step")
-    accel = None if accel is None else _check_batch_vec("accel", accel, B, "m/step^2")
+    v = check_batch_vec("v", v, B, "m/step")
+    accel = None if accel is None else check_batch_vec("accel", accel, B, "m/step^2")
     if accel is not None and cfg.second_order == "off":
         accel = None
-    dp = _add_reduce(chunks[:, : ctx.K, :3], axis=1) / ctx.K if dp is None else _check_batch_vec("dp", dp, B, "m/step")
+    dp = _add_reduce(chunks[:, : ctx.K, :3], axis=1) / ctx.K if dp is None else check_batch_vec("dp", dp, B, "m/step")
     if lam is not None:
-        lam = _check_lam(lam)
+        lam = check_lam(lam)
     if kexec_cap is not None:
-        kexec_cap = _check_cap(kexec_cap)
+        kexec_cap = check_cap(kexec_cap)
     nv = np.sqrt(np.einsum("bi,bi->b", v, v))
     over = nv > ctx.vcap
     if over.any():
@@ -751,15 +548,3 @@ def correct_batch(
         deltas[static] = 0.0
     out = warp_batch(chunks, alpha, n, deltas, T)
     return BatchCorrection(out, n, alpha, deltas, residual, dp, perf_counter() - t0)
-
-
-def _check_batch_vec(name: str, x: object, B: int, unit: str) -> np.ndarray:
-    expected = f"shape ({B}, 3) NumPy array in {unit}"
-    if not isinstance(x, np.ndarray):
-        raise PPCInputError(name, expected, type(x).__name__)
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (B, 3):
-        raise PPCInputError(name, expected, arr.shape)
-    if not np.isfinite(arr).all():
-        raise PPCInputError(name, f"finite values in {unit}", "NaN or inf")
-    return arr

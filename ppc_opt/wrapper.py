@@ -34,7 +34,7 @@ from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction
 from ppc_opt.correct import correct as _correct
 from ppc_opt.correct import identity as _identity
-from ppc_opt.correct import validate_config
+from ppc_opt.validation import validate_config
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch

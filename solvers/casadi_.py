@@ -100,7 +100,7 @@ class CasADiBackend(Backend):
         return ws.P_pat.fits(problem.P) and ws.A_pat.fits(problem.A)
 
     def _build(self, problem: QPProblem, previous: _Workspace | None) -> _Workspace:
-        n, m = problem.n, problem.m
+        n = problem.n
         p_mask = (problem.P != 0) | (problem.P.T != 0) | np.eye(n, dtype=bool)
         a_mask = problem.A != 0
         if previous is not None:

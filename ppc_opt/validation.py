@@ -1,0 +1,244 @@
+"""Input validation for :mod:`ppc_opt.correct`: config (once per config object), arguments,
+constraint resolution and QP backend lookup. Every error is a
+:class:`~ppc_opt.errors.PPCInputError` naming the argument and the expected shape/unit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
+from ppc_opt.errors import PPCInputError
+
+CHUNK_UNITS = "(m/step, rad/step, gripper)"
+_add_reduce = np.add.reduce
+
+
+# ---------------------------------------------------------------------------
+# Config validation, once per config object
+
+
+class Context:
+    """What a validated config implies (cached per config object)."""
+
+    __slots__ = ("cfg", "T", "K", "H", "vcap", "vcap2", "explicit", "alpha_max")
+
+    def __init__(self, cfg: PPCConfig):
+        self.cfg = cfg
+        self.T, self.K, self.H = cfg.T, cfg.K, cfg.H_eff
+        self.vcap = cfg.v_max_mps * cfg.dt_s
+        self.vcap2 = self.vcap * self.vcap
+        self.explicit = None if cfg.constraints == "default" else tuple(cfg.constraints)
+        self.alpha_max = cfg.T / cfg.K
+
+
+DEFAULT_CONFIG = PPCConfig()
+_CTX: dict[int, Context] = {}
+
+
+def _positive_int(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise PPCInputError(name, "an integer >= 1 (env steps)", repr(value))
+    return int(value)
+
+
+def _positive_float(name: str, value: object, unit: str) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value)) from None
+    if not (math.isfinite(f) and f > 0):
+        raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value))
+    return f
+
+
+def validate_config(cfg: PPCConfig) -> None:
+    """Raise :class:`PPCInputError` naming the first invalid field of ``cfg``."""
+    if not isinstance(cfg, PPCConfig):
+        raise PPCInputError("config", "a ppc_opt.PPCConfig or None", type(cfg).__name__)
+    T = _positive_int("config.T", cfg.T)
+    K = _positive_int("config.K", cfg.K)
+    H = _positive_int("config.H_eff", cfg.H_eff)
+    if not K <= H <= T:
+        raise PPCInputError("config.K/H_eff/T", "K <= H_eff <= T (env steps)", f"K={K}, H_eff={H}, T={T}")
+    _positive_float("config.lam", cfg.lam, "dimensionless")
+    _positive_float("config.dt_s", cfg.dt_s, "s")
+    _positive_float("config.v_max_mps", cfg.v_max_mps, "m/s")
+    if cfg.second_order not in ("exact", "paper", "off"):
+        raise PPCInputError("config.second_order", "'exact', 'paper' or 'off'", repr(cfg.second_order))
+    if cfg.path_profile not in ("optimal", "linear"):
+        raise PPCInputError("config.path_profile", "'optimal' or 'linear'", repr(cfg.path_profile))
+    if cfg.dp_source not in ("tcp", "chunk"):
+        raise PPCInputError("config.dp_source", "'tcp' or 'chunk'", repr(cfg.dp_source))
+    if cfg.constraints != "default":
+        names = cfg.constraints
+        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+            raise PPCInputError("config.constraints", f"'default' or a tuple of names from {CONSTRAINT_NAMES}",
+                                repr(names))
+        unknown = [n for n in names if n not in CONSTRAINT_NAMES]
+        if unknown:
+            raise PPCInputError("config.constraints", f"names from {CONSTRAINT_NAMES}", f"unknown {unknown}")
+    lo = np.asarray(cfg.workspace_lo_m, dtype=float)
+    hi = np.asarray(cfg.workspace_hi_m, dtype=float)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise PPCInputError("config.workspace_lo_m/hi_m", "two finite (3,) corners (m)",
+                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
+    if not np.all(lo < hi):
+        raise PPCInputError("config.workspace_lo_m/hi_m", "lo < hi in every axis (m)",
+                            f"{cfg.workspace_lo_m}, {cfg.workspace_hi_m}")
+    qd = np.asarray(cfg.qdot_max_radps, dtype=float)
+    if qd.ndim != 1 or qd.size == 0 or not np.all(np.isfinite(qd)) or not np.all(qd > 0):
+        raise PPCInputError("config.qdot_max_radps", "a non-empty tuple of finite limits > 0 (rad/s)",
+                            repr(cfg.qdot_max_radps))
+    if not isinstance(cfg.backend, str) or not cfg.backend:
+        raise PPCInputError("config.backend", "a backend name (str), see solvers.available()", repr(cfg.backend))
+    if cfg.solver_time_limit_s is not None:
+        _positive_float("config.solver_time_limit_s", cfg.solver_time_limit_s, "s")
+
+
+def context(cfg: PPCConfig) -> Context:
+    ctx = _CTX.get(id(cfg))
+    if ctx is not None and ctx.cfg is cfg:
+        return ctx
+    validate_config(cfg)
+    if len(_CTX) > 256:
+        _CTX.clear()
+    ctx = _CTX[id(cfg)] = Context(cfg)
+    return ctx
+
+
+# ---------------------------------------------------------------------------
+# Input checks (cheap on the hot path: one shape test, one finiteness test)
+
+
+def _as_float_array(name: str, x: object, expected: str) -> np.ndarray:
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        return x
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise PPCInputError(name, expected, type(x).__name__) from None
+    return arr
+
+
+def check_chunk(chunk: object, T: int, name: str = "chunk") -> np.ndarray:
+    expected = f"shape (T_policy >= {T}, 7) in {CHUNK_UNITS}"
+    arr = _as_float_array(name, chunk, expected)
+    if arr.ndim != 2 or arr.shape[1] != 7 or arr.shape[0] < T:
+        raise PPCInputError(name, expected, arr.shape)
+    # One reduction instead of isfinite + all; a sum that overflows is re-checked.
+    if not math.isfinite(_add_reduce(arr, axis=None)) and not np.isfinite(arr).all():
+        raise PPCInputError(name, f"finite values {CHUNK_UNITS}", "NaN or inf")
+    return arr
+
+
+def check_vec3(name: str, x: object, unit: str) -> np.ndarray:
+    expected = f"shape (3,) in {unit}"
+    arr = _as_float_array(name, x, expected)
+    if arr.shape != (3,):
+        raise PPCInputError(name, expected, arr.shape)
+    if not (math.isfinite(arr[0]) and math.isfinite(arr[1]) and math.isfinite(arr[2])):
+        raise PPCInputError(name, f"finite values in {unit}", arr.tolist())
+    return arr
+
+
+def check_lam(lam: object) -> float:
+    return _positive_float("lam", lam, "path-effort weight, dimensionless")
+
+
+def check_lead(lead: object, cfg: PPCConfig) -> float:
+    try:
+        x = float(lead)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise PPCInputError("lead_steps", "a number of env steps >= 0", repr(lead)) from None
+    if not (math.isfinite(x) and x >= 0.0):
+        raise PPCInputError("lead_steps", "a number of env steps >= 0", x)
+    if x and cfg.second_order == "paper":
+        raise PPCInputError("lead_steps", "0 with second_order='paper' (the printed formulas have no lead)", x)
+    return x
+
+
+def check_cap(kexec_cap: object) -> int:
+    return _positive_int("kexec_cap", kexec_cap)
+
+
+def check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
+    nj = len(cfg.qdot_max_radps)
+    expected = f"shape (3, {nj}) position Jacobian (m/rad), one column per config.qdot_max_radps entry"
+    arr = _as_float_array("jacobian", jacobian, expected)
+    if arr.shape != (3, nj):
+        raise PPCInputError("jacobian", expected, arr.shape)
+    if not np.isfinite(arr).all():
+        raise PPCInputError("jacobian", "finite values (m/rad)", "NaN or inf")
+    return arr
+
+
+def check_q(q: object) -> np.ndarray:
+    arr = _as_float_array("q", q, "a 1-D joint state (rad)")
+    if arr.ndim != 1 or not np.isfinite(arr).all():
+        raise PPCInputError("q", "a finite 1-D joint state (rad)", arr.shape if arr.ndim != 1 else "NaN or inf")
+    return arr
+
+
+def resolve_constraints(ctx: Context, tcp, jacobian) -> tuple[str, ...]:
+    if ctx.explicit is None:
+        names = ("pace_floor", "chunk_budget", "vmax")
+        if tcp is not None:
+            names += ("workspace",)
+        if jacobian is not None:
+            names += ("joint_velocity",)
+        return names
+    names = ctx.explicit
+    if "workspace" in names and tcp is None:
+        raise PPCInputError("tcp", "a (3,) TCP position (m): the 'workspace' constraint is enabled", None)
+    if "joint_velocity" in names and jacobian is None:
+        raise PPCInputError("jacobian", "a (3, n_joints) position Jacobian: the 'joint_velocity' "
+                            "constraint is enabled", None)
+    return names
+
+
+# ---------------------------------------------------------------------------
+# Solvers (one reusable instance per backend name: persistent workspaces)
+
+_SOLVERS: dict[str, object] = {}
+
+
+def backend(name: str):
+    s = _SOLVERS.get(name)
+    if s is None:
+        import solvers
+        from solvers.errors import SolverError
+
+        try:
+            s = solvers.get(name)
+        except SolverError as exc:
+            raise PPCInputError("config.backend", f"an installed QP backend, one of {solvers.installed()}",
+                                f"{name!r} ({exc})") from exc
+        _SOLVERS[name] = s
+    return s
+
+
+_NORMS: dict[str, str] = {}
+
+
+def vmax_norm(name: str) -> str:
+    """``"2"`` when the backend imposes the exact speed cones (CVXPY), else ``"inf"`` (the box)."""
+    norm = _NORMS.get(name)
+    if norm is None:
+        solver = backend(name)
+        conic = solver.supports_cones
+        norm = _NORMS[name] = "2" if conic and solver.options.get("use_cones", True) else "inf"
+    return norm
+
+
+def check_batch_vec(name: str, x: object, B: int, unit: str) -> np.ndarray:
+    expected = f"shape ({B}, 3) NumPy array in {unit}"
+    if not isinstance(x, np.ndarray):
+        raise PPCInputError(name, expected, type(x).__name__)
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (B, 3):
+        raise PPCInputError(name, expected, arr.shape)
+    if not np.isfinite(arr).all():
+        raise PPCInputError(name, f"finite values in {unit}", "NaN or inf")
+    return arr
