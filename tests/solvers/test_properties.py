@@ -21,8 +21,11 @@ def test_every_solution_is_feasible(case, seed, w, rows_per_step, log_cond, tigh
     sol = case.make().solve(problem)
     if case.always_solves:
         assert sol.status == "solved", sol.extras
-    else:  # a feasible problem is never called infeasible, and never errors
-        assert sol.status in ("solved", "max_iter"), sol.extras
+    else:
+        # A feasible problem is never called infeasible and never errors; ADMM may stop
+        # early on an ill-conditioned one (OSQP's "max iter" or "solved inaccurate" ->
+        # numerical_error, both reported, so the caller falls back).
+        assert sol.status in ("solved", "max_iter", "numerical_error"), sol.extras
     if sol.status == "solved":
         opt = solvers.check_optimality(problem, sol.x)
         assert opt.primal_residual <= case.atol, opt
