@@ -408,34 +408,28 @@ def rollout(policy: Any, env_id: str, seeds: Sequence[int], *, horizon: int = 10
             env_kwargs: dict | None = None) -> list[dict[str, Any]]:
     """Run ``policy`` open loop (``horizon`` rows per chunk) on ``env_id`` for each seed.
 
-    Uses the benchmark's :class:`movebench.wrappers.open_loop.OpenLoopWrapper` and
-    the runner's :func:`movebench.snapshot.snapshot_from_env`; one record per seed:
-    ``seed``, ``success``, ``steps``, ``policy_calls``, ``object``.
+    The benchmark's own episode loop (:func:`movebench.runner.run_episode`) around
+    :class:`movebench.wrappers.open_loop.OpenLoopWrapper`; one record per seed:
+    ``seed``, ``success``, ``steps``, ``policy_calls``, ``object``, ``error``.
     """
     import gymnasium as gym
 
     import movebench  # noqa: F401  (registers the ids)
-    from movebench.snapshot import snapshot_from_env
+    from movebench.kinematics import XArm6Kinematics
+    from movebench.results import EpisodeKey
+    from movebench.runner import ChunkChecker, run_episode
     from movebench.wrappers.open_loop import OpenLoopWrapper
 
     wrapper = OpenLoopWrapper(policy, horizon=horizon, delay_steps=delay_steps)
+    checker = ChunkChecker(XArm6Kinematics())
     env = gym.make(env_id, obs_mode="state_dict", render_backend="cpu", **(env_kwargs or {}))
     records = []
     try:
         for seed in seeds:
-            env.reset(seed=int(seed))
-            wrapper.reset(int(seed))
-            u = env.unwrapped
-            tick, success = 0, False
-            while True:
-                action = wrapper.act(snapshot_from_env(env, tick))
-                _, _, terminated, truncated, info = env.step(action.astype(np.float32))
-                tick += 1
-                success = bool(info["success"][0])
-                if success or bool(terminated[0]) or bool(truncated[0]):
-                    break
-            records.append({"seed": int(seed), "success": success, "steps": tick,
-                            "policy_calls": wrapper.policy_calls, "object": u.object_spec.name})
+            rec = run_episode(env, wrapper, EpisodeKey(env_id, "bc", wrapper.name, int(seed)), checker)
+            records.append({"seed": int(seed), "success": rec.success, "steps": rec.steps,
+                            "policy_calls": rec.policy_calls, "object": rec.extra.get("object"),
+                            "error": rec.error})
     finally:
         env.close()
     return records
