@@ -123,10 +123,12 @@ def _as_float_array(name: str, x: object, expected: str) -> np.ndarray:
 
 
 def check_chunk(chunk: object, T: int, name: str = "chunk") -> np.ndarray:
-    expected = f"shape (T_policy >= {T}, 7) in {CHUNK_UNITS}"
-    arr = _as_float_array(name, chunk, expected)
+    if type(chunk) is np.ndarray and chunk.dtype == np.float64:
+        arr = chunk  # the hot path: no message is formatted unless it is needed
+    else:
+        arr = _as_float_array(name, chunk, f"shape (T_policy >= {T}, 7) in {CHUNK_UNITS}")
     if arr.ndim != 2 or arr.shape[1] != 7 or arr.shape[0] < T:
-        raise PPCInputError(name, expected, arr.shape)
+        raise PPCInputError(name, f"shape (T_policy >= {T}, 7) in {CHUNK_UNITS}", arr.shape)
     # One reduction instead of isfinite + all; a sum that overflows is re-checked.
     if not math.isfinite(_add_reduce(arr, axis=None)) and not np.isfinite(arr).all():
         raise PPCInputError(name, f"finite values {CHUNK_UNITS}", "NaN or inf")
