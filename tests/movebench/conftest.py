@@ -27,3 +27,23 @@ def robot_env_factory():
     yield make
     for env in made:
         env.close()
+
+
+@pytest.fixture(scope="module")
+def make_env():
+    """``make(env_id, **kwargs)``: one cached MoveBench env per (id, kwargs), closed at module end."""
+    import movebench  # noqa: F401  (registers the ids)
+
+    cache = {}
+
+    def make(env_id, **kwargs):
+        kwargs.setdefault("obs_mode", "state_dict")
+        kwargs.setdefault("render_backend", "cpu")
+        key = (env_id, tuple(sorted(kwargs.items())))
+        if key not in cache:
+            cache[key] = gym.make(env_id, **kwargs)
+        return cache[key]
+
+    yield make
+    for env in cache.values():
+        env.close()

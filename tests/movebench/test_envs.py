@@ -22,22 +22,6 @@ EXPECTED_IDS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def make_env():
-    """``make(env_id, **kwargs)``: one cached env per (id, kwargs), closed at module end."""
-    cache = {}
-
-    def make(env_id, **kwargs):
-        kwargs.setdefault("obs_mode", "state_dict")
-        kwargs.setdefault("render_backend", "cpu")
-        key = (env_id, tuple(sorted(kwargs.items())))
-        if key not in cache:
-            cache[key] = gym.make(env_id, **kwargs)
-        return cache[key]
-
-    yield make
-    for env in cache.values():
-        env.close()
 
 
 def _actions(n: int, seed: int = 0) -> np.ndarray:

@@ -182,26 +182,6 @@ def test_rollout_rejects_bad_arguments():
 
 
 # ------------------------------------------------------------ in the simulator
-@pytest.fixture(scope="module")
-def make_env():
-    """``make(env_id, **kwargs)``: one cached env per (id, kwargs), closed at module end."""
-    import gymnasium as gym
-
-    import movebench  # noqa: F401  (registers the ids)
-
-    cache = {}
-
-    def make(env_id, **kwargs):
-        kwargs.setdefault("obs_mode", "state_dict")
-        kwargs.setdefault("render_backend", "cpu")
-        key = (env_id, tuple(sorted(kwargs.items())))
-        if key not in cache:
-            cache[key] = gym.make(env_id, **kwargs)
-        return cache[key]
-
-    yield make
-    for env in cache.values():
-        env.close()
 
 
 def _free_run(make_env, env_id: str, seed: int, ticks: int):
