@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -190,9 +190,9 @@ def _profile(kind: str, n: int, lam: float) -> np.ndarray:
 # Single chunk
 
 
-@dataclass(frozen=True, slots=True)
-class ClosedForm:
-    """Result of :func:`solve_closed`.
+class ClosedForm(NamedTuple):
+    """Result of :func:`solve_closed` (an immutable record; a NamedTuple because it is
+    built on the hot path, where a frozen dataclass costs 0.5 us more).
 
     Attributes
     ----------

@@ -274,7 +274,10 @@ def correct(
     if lead_steps:
         lead_steps = check_lead(lead_steps, cfg)
     if dp is None:
-        dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K     # = mean, without its overhead
+        if ctx.K == 2:                                           # the default: two rows, one op
+            dp = (chunk[0, :3] + chunk[1, :3]) * 0.5
+        else:
+            dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K # = mean, without its overhead
     else:
         dp = check_vec3("dp", dp, "m/step")
     if tcp is not None:
