@@ -118,18 +118,8 @@ class CasADiBackend(Backend):
             ws.solver = ca.conic("ppc_qp", plugin,
                                  {"h": _sparsity(ws.P_pat), "a": _sparsity(ws.A_pat)}, opts)
             ws.buf, ws.eval = ws.solver.buffer()
-        ws.inputs = {}
-        for i, name in enumerate(ws.solver.name_in()):
-            arr = np.zeros(ws.solver.nnz_in(i))
-            ws.inputs[name] = arr
-            if arr.size:
-                ws.buf.set_arg(i, memoryview(arr))
-        ws.outputs = {}
-        for i, name in enumerate(ws.solver.name_out()):
-            arr = np.zeros(ws.solver.nnz_out(i))
-            ws.outputs[name] = arr
-            if arr.size:
-                ws.buf.set_res(i, memoryview(arr))
+        ws.inputs = _bound_arrays(ws.solver.name_in(), ws.solver.nnz_in, ws.buf.set_arg)
+        ws.outputs = _bound_arrays(ws.solver.name_out(), ws.solver.nnz_out, ws.buf.set_res)
         inp, out = ws.inputs, ws.outputs
         ws.h, ws.g, ws.a = inp["h"], inp["g"], inp["a"]
         ws.lba, ws.uba, ws.lbx, ws.ubx = inp["lba"], inp["uba"], inp["lbx"], inp["ubx"]
@@ -182,3 +172,14 @@ class CasADiBackend(Backend):
             status, ws.x.copy(), y=ws.lam_a.copy(), z=ws.lam_x.copy() if has_bounds else None,
             objective=float(ws.cost[0]), iterations=max(iterations, 0), extras=extras,
         )
+
+
+def _bound_arrays(names, nnz, bind) -> dict[str, np.ndarray]:
+    """One NumPy array per CasADi input/output, bound once into the function buffer."""
+    arrays = {}
+    for i, name in enumerate(names):
+        arr = np.zeros(nnz(i))
+        arrays[name] = arr
+        if arr.size:
+            bind(i, memoryview(arr))
+    return arrays
