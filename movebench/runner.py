@@ -202,8 +202,14 @@ class ChunkChecker:
 
 
 def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, *,
-                max_steps: int = MAX_STEPS, keep_trajectory: bool = False) -> EpisodeRecord:
-    """Run one episode; never raises for an error inside the episode (it is recorded)."""
+                max_steps: int = MAX_STEPS, keep_trajectory: bool = False,
+                on_step: Callable[[Any, int], None] | None = None) -> EpisodeRecord:
+    """Run one episode; never raises for an error inside the episode (it is recorded).
+
+    ``on_step(env, tick)``, when given, is called after the reset (``tick = 0``) and
+    after every env step (``tick`` = steps taken), e.g. to render a frame; it must not
+    change the env's state.
+    """
     from movebench.snapshot import snapshot_from_env
 
     rec = EpisodeRecorder(key, keep_trajectory=keep_trajectory)
@@ -224,6 +230,8 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
         # differ by 2e-5 m with the episode order, i.e. with the worker count.
         env.reset(seed=key.seed, options={"reconfigure": True})
         wrapper.reset(key.seed)
+        if on_step is not None:
+            on_step(env, 0)
         for tick in range(max_steps):
             snap = snapshot_from_env(env, tick)
             action = wrapper.act(snap)
@@ -236,6 +244,8 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
             t0 = time.perf_counter()
             _, _, terminated, truncated, info = env.step(action.astype(np.float32)[None])
             rec.step(snap, action, time.perf_counter() - t0)
+            if on_step is not None:
+                on_step(env, tick + 1)
             success = bool(info["success"][0])
             if success or bool(terminated[0]) or bool(truncated[0]):
                 break
