@@ -3,6 +3,8 @@
     movebench eval --policy scripted --wrappers open_loop,ppc_auto --envs all --trials 100 --out runs/scripted
     movebench report --results runs/scripted
 
+    movebench eval ... --executor ray --workers 32 --ray-address auto   # on a Ray cluster
+
 ``eval`` resumes whatever is already in ``--out`` (episode keys), then writes
 ``report.md`` / ``report.json`` and the plots into the same folder and prints the
 Markdown tables. ``report`` rebuilds them from the results files alone.
@@ -86,8 +88,17 @@ def add_eval_parser(sub) -> None:
                    help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
     p.add_argument("--velocity", default="oracle", help="PPC velocity source, e.g. oracle, "
                    "'oracle:sigma_v=0.1,sigma_theta_deg=10', 'tracker:sigma_p_m=0.002'")
+    p.add_argument("--ppc", default="", metavar="KEY=VALUE,...",
+                   help="PPCConfig overrides for the PPC wrappers, e.g. 'grasp_radius_m=0.015,lam=2' "
+                        "(evaluations run the QP without a wall-clock limit unless solver_time_limit_s is given)")
     p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
-    p.add_argument("--workers", type=int, default=1, help="processes (one env each); results do not depend on it")
+    p.add_argument("--workers", type=int, default=1,
+                   help="episodes at once: processes, or Ray actors with --executor ray; results do not depend on it")
+    p.add_argument("--executor", default="process", choices=("process", "ray"),
+                   help="where episodes run: local processes, or Ray actors (pip install 'ppc-opt[ray]')")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="with --executor ray: 'auto', 'ray://HOST:PORT' or 'HOST:PORT' of a running cluster "
+                        "(default: start a local Ray instance with --workers CPUs)")
     p.add_argument("--out", required=True, help="results folder (resumed if it exists)")
     p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,12 +108,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from movebench.cli import parse_env_ids
     from movebench.runner import EvalSpec, run_eval
 
+    executor = executor_from_args(args)  # a bad --executor combination fails before anything loads
     spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
                     trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay, timing=args.timing,
-                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory)
-    records = run_eval(spec, args.out, workers=args.workers, progress=not args.quiet)
+                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory,
+                    ppc=args.ppc)
+    records = run_eval(spec, args.out, executor=executor, progress=not args.quiet)
     print(write_outputs(records, args.out))
     return 0
+
+
+def executor_from_args(args: argparse.Namespace):
+    """The :class:`movebench.executors.Executor` of ``--executor/--workers/--ray-address``."""
+    from movebench.executors import make_executor
+
+    if args.ray_address is not None and args.executor != "ray":
+        raise SystemExit(f"--ray-address: only with --executor ray (got --executor {args.executor})")
+    if args.workers < 1:
+        raise SystemExit(f"--workers: expected an int >= 1, got {args.workers}")
+    try:
+        return make_executor(args.executor, workers=args.workers, ray_address=args.ray_address)
+    except (ValueError, ImportError) as exc:
+        raise SystemExit(f"--executor {args.executor}: {exc}") from exc
 
 
 def add_report_parser(sub) -> None:

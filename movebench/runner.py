@@ -14,21 +14,26 @@ wrapper) is checked with Pinocchio for xArm6 reachability and joint-velocity lim
 and against the workspace box and V_max (counts in the record). An exception inside an
 episode is recorded (counted as a failure) and the run goes on.
 
-Parallel workers are processes (ManiSkill's CPU backend runs one env per process);
-each episode depends only on its key, so results are identical for any worker count.
+Parallel workers are processes (ManiSkill's CPU backend runs one env per process): a
+local process pool or Ray actors (:mod:`movebench.executors`); each episode depends only
+on its key, so results are identical for any worker count and executor, and only this
+process writes the results files.
 """
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import time
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
-from movebench.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, ResultsFile, run_config
+from movebench.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, ResultsFile, json_safe, run_config
+
+if TYPE_CHECKING:
+    from movebench.executors import Executor
 
 DT_S = 0.05
 MAX_STEPS = 200
@@ -66,6 +71,11 @@ class EvalSpec:
         Env steps per episode.
     keep_trajectory : bool
         Store TCP and object positions per step (for the trajectory plots).
+    ppc : str
+        :class:`ppc_opt.PPCConfig` overrides for the PPC wrappers, ``"key=value,..."``
+        (e.g. ``"grasp_radius_m=0.015,lam=2"``; ``none``/``true``/``false``, numbers and
+        tuples such as ``workspace_lo_m=(-0.3,-0.3,0)``), on top of
+        :data:`EVAL_PPC_DEFAULTS` (:func:`ppc_config`).
     """
 
     policy: str = "scripted"
@@ -78,6 +88,7 @@ class EvalSpec:
     velocity: str = "oracle"
     max_steps: int = MAX_STEPS
     keep_trajectory: bool = True
+    ppc: str = ""
 
     def __post_init__(self) -> None:
         from movebench.wrappers import WRAPPER_NAMES
@@ -96,6 +107,7 @@ class EvalSpec:
         if self.max_steps < 1:
             raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
         parse_velocity(self.velocity)  # validates
+        ppc_config(self.ppc)  # validates
         import gymnasium as gym
 
         import movebench  # noqa: F401  (registers the envs)
@@ -124,6 +136,68 @@ def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
         except ValueError:
             raise ValueError(f"velocity: {k.strip()}={v!r} is not a number in {spec!r}") from None
     return kind, kwargs
+
+
+#: What an evaluation changes in :class:`ppc_opt.PPCConfig`'s deployment defaults.
+#: No wall-clock limit on the QP: simulated time stands still while a solver runs,
+#: and a 1 ms budget made results depend on the machine's load (on a loaded 2-core
+#: machine 5 of 88 learned-policy episodes changed through ``time_limit`` fallbacks).
+#: Solve times are still measured per reset (``solve_time_s`` in the trace).
+EVAL_PPC_DEFAULTS: dict[str, Any] = {"solver_time_limit_s": None}
+
+
+def _split_top_level(text: str) -> list[str]:
+    """``text`` split at commas outside parentheses/brackets."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "(["
+        depth -= ch in ")]"
+        if ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return [it.strip() for it in items if it.strip()]
+
+
+def parse_ppc_overrides(spec: str) -> dict[str, Any]:
+    """``"grasp_radius_m=0.015,solver_time_limit_s=none"`` -> ``{"grasp_radius_m": 0.015, ...}``.
+
+    Keys must be :class:`ppc_opt.PPCConfig` fields; values are Python literals
+    (``none``, ``true``, ``false`` accepted in any case).
+    """
+    import ast
+    from dataclasses import fields
+
+    from ppc_opt import PPCConfig
+
+    names = {f.name for f in fields(PPCConfig)}
+    out: dict[str, Any] = {}
+    for item in _split_top_level(spec):
+        k, eq, v = item.partition("=")
+        k, v = k.strip(), v.strip()
+        if not eq or not k:
+            raise ValueError(f"ppc: expected key=value pairs, got {item!r} in {spec!r}")
+        if k not in names:
+            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(names)}")
+        v = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
+        try:
+            out[k] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k] = v  # a string option, e.g. solver=osqp
+    return out
+
+
+def ppc_config(spec: str = ""):
+    """The :class:`ppc_opt.PPCConfig` of an evaluation: :data:`EVAL_PPC_DEFAULTS` plus ``spec``."""
+    from ppc_opt import PPC, PPCConfig
+
+    overrides = parse_ppc_overrides(spec)
+    try:
+        cfg = PPCConfig(**{**EVAL_PPC_DEFAULTS, **overrides})
+        PPC(cfg)  # validates every field
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"ppc: {exc}") from exc
+    return cfg
 
 
 def make_velocity(spec: str):
@@ -262,8 +336,12 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
 # --------------------------------------------------------------------------- workers
 
 
-class _Worker:
-    """Per-process state: one env per env id, the policy, a Pinocchio model, wrappers."""
+class EpisodeWorker:
+    """Per-process state: one env per env id, the policy, a Pinocchio model, wrappers.
+
+    Every executor (:mod:`movebench.executors`) holds one per worker process, built
+    with :func:`make_worker`.
+    """
 
     def __init__(self, spec: EvalSpec) -> None:
         self.spec = spec
@@ -294,6 +372,10 @@ class _Worker:
         return run_episode(self.env(key.env), self.wrapper(key.wrapper), key, self.checker,
                            max_steps=self.spec.max_steps, keep_trajectory=self.spec.keep_trajectory)
 
+    def fingerprint(self) -> dict[str, Any]:
+        """This process's code and policy (:func:`worker_fingerprint`)."""
+        return worker_fingerprint(self.spec.policy, self.policy)
+
 
 def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
     """The wrapper ``name`` around ``policy`` with the run's latency and velocity source."""
@@ -302,15 +384,13 @@ def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
     kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps, "timing": spec.timing}
     if name.startswith("ppc_"):
         kwargs["velocity"] = make_velocity(spec.velocity)
+        kwargs["config"] = ppc_config(spec.ppc)
         kwargs["jacobian_fn"] = kin.jacobian_pos
     return make_wrapper(name, policy, **kwargs)
 
 
-_WORKER: _Worker | None = None
-
-
-def _init_worker(spec: EvalSpec) -> None:
-    global _WORKER
+def make_worker(spec: EvalSpec) -> EpisodeWorker:
+    """The per-process set-up of every worker: one torch thread, then an :class:`EpisodeWorker`."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:  # one torch thread per worker process (learned / LeRobot policies)
         import torch
@@ -318,12 +398,22 @@ def _init_worker(spec: EvalSpec) -> None:
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover - torch is a dependency of mani-skill
         pass
-    _WORKER = _Worker(spec)
+    return EpisodeWorker(spec)
 
 
-def _run_key(key: EpisodeKey) -> EpisodeRecord:
-    assert _WORKER is not None  # set by the pool initializer (internal invariant)
-    return _WORKER.run(key)
+def worker_fingerprint(policy_spec: str, policy: Any) -> dict[str, Any]:
+    """What must agree between the driver and a worker on another machine.
+
+    ``package`` (installed ``ppc-opt`` version), ``git_commit`` (None outside a
+    checkout) and ``policy`` (:func:`policy_config`, with the checkpoint's SHA-256).
+    The uncommitted-diff hash is left out: editing a file while a run starts would
+    make it differ between processes of one machine.
+    """
+    from movebench.results import code_version
+
+    code = code_version()
+    return {"package": code["package"], "git_commit": code["git_commit"],
+            "policy": json_safe(policy_config(policy_spec, policy))}
 
 
 # --------------------------------------------------------------------------- run
@@ -334,14 +424,31 @@ def results_path(out_dir: Path, spec: EvalSpec, wrapper: str) -> Path:
     return out_dir / f"{safe}__{wrapper}.jsonl"
 
 
-def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1,
+def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1, executor: Executor | None = None,
              progress: bool = True, on_record: Callable[[EpisodeRecord], None] | None = None) -> list[EpisodeRecord]:
     """Run (or resume) ``spec`` into ``out_dir``; return every record of the run's keys.
 
     Episodes already in a results file are skipped; a results file whose recorded
     configuration differs from this run's is refused
     (:class:`movebench.results.ResultsConfigMismatch`).
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes of the default executor
+        (:class:`movebench.executors.ProcessExecutor`); 1 runs in this process.
+    executor : Executor, optional
+        Where episodes run (:func:`movebench.executors.make_executor`), e.g. a
+        :class:`~movebench.executors.RayExecutor`; its own ``workers`` then counts.
+        Records come back to this process, which alone writes the results files.
     """
+    from movebench.executors import ProcessExecutor
+
+    if executor is None:
+        executor = ProcessExecutor(workers)
+    elif workers != 1:
+        raise ValueError(f"workers: give the worker count to the executor ({type(executor).__name__}"
+                         f"(workers=...)), not to run_eval as well; got workers={workers}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     probe_policy = make_policy(spec.policy)
@@ -361,7 +468,7 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1,
     # method on every env over the same seeds.
     todo.sort(key=lambda k: (k.seed, k.env, k.wrapper))
     try:
-        _execute(todo, spec, files, workers, progress, on_record)
+        _execute(todo, spec, files, executor, progress, on_record)
     finally:
         for f in files.values():
             f.close()
@@ -372,32 +479,21 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1,
     return sorted(records, key=lambda r: r.key)
 
 
-def _execute(todo: Sequence[EpisodeKey], spec: EvalSpec, files: dict[str, ResultsFile], workers: int,
+def _execute(todo: Sequence[EpisodeKey], spec: EvalSpec, files: dict[str, ResultsFile], executor: Executor,
              progress: bool, on_record: Callable[[EpisodeRecord], None] | None) -> None:
+    """Append every record the executor yields, as it arrives (one writer: this process)."""
     if not todo:
         return
     bar = _progress(len(todo), progress)
-
-    def take(rec: EpisodeRecord) -> None:
-        files[rec.key.wrapper].append(rec)
-        if on_record is not None:
-            on_record(rec)
-        bar.update(1)
-        bar.set_postfix_str(f"{rec.key.env.removeprefix('MoveBench-')} {rec.key.wrapper} "
-                            f"seed {rec.key.seed}: {'ok' if rec.success else 'fail'}")
-
-    try:
-        if workers <= 1:
-            _init_worker(spec)
-            for key in todo:
-                take(_run_key(key))
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(spec,)) as pool:
-                for rec in pool.imap_unordered(_run_key, todo, chunksize=1):
-                    take(rec)
-    finally:
-        bar.close()
+    # closing(): an exception here (or Ctrl-C) stops the executor's workers at once.
+    with bar, closing(executor.run(spec, todo)) as records:
+        for rec in records:
+            files[rec.key.wrapper].append(rec)
+            if on_record is not None:
+                on_record(rec)
+            bar.update(1)
+            bar.set_postfix_str(f"{rec.key.env.removeprefix('MoveBench-')} {rec.key.wrapper} "
+                                f"seed {rec.key.seed}: {'ok' if rec.success else 'fail'}")
 
 
 def _progress(total: int, enabled: bool):
