@@ -86,6 +86,9 @@ def add_eval_parser(sub) -> None:
                    help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
     p.add_argument("--velocity", default="oracle", help="PPC velocity source, e.g. oracle, "
                    "'oracle:sigma_v=0.1,sigma_theta_deg=10', 'tracker:sigma_p_m=0.002'")
+    p.add_argument("--ppc", default="", metavar="KEY=VALUE,...",
+                   help="PPCConfig overrides for the PPC wrappers, e.g. 'grasp_radius_m=0.015,lam=2' "
+                        "(evaluations run the QP without a wall-clock limit unless solver_time_limit_s is given)")
     p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
     p.add_argument("--workers", type=int, default=1, help="processes (one env each); results do not depend on it")
     p.add_argument("--out", required=True, help="results folder (resumed if it exists)")
@@ -99,7 +102,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
                     trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay, timing=args.timing,
-                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory)
+                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory,
+                    ppc=args.ppc)
     records = run_eval(spec, args.out, workers=args.workers, progress=not args.quiet)
     print(write_outputs(records, args.out))
     return 0

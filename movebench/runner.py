@@ -66,6 +66,11 @@ class EvalSpec:
         Env steps per episode.
     keep_trajectory : bool
         Store TCP and object positions per step (for the trajectory plots).
+    ppc : str
+        :class:`ppc_opt.PPCConfig` overrides for the PPC wrappers, ``"key=value,..."``
+        (e.g. ``"grasp_radius_m=0.015,lam=2"``; ``none``/``true``/``false``, numbers and
+        tuples such as ``workspace_lo_m=(-0.3,-0.3,0)``), on top of
+        :data:`EVAL_PPC_DEFAULTS` (:func:`ppc_config`).
     """
 
     policy: str = "scripted"
@@ -78,6 +83,7 @@ class EvalSpec:
     velocity: str = "oracle"
     max_steps: int = MAX_STEPS
     keep_trajectory: bool = True
+    ppc: str = ""
 
     def __post_init__(self) -> None:
         from movebench.wrappers import WRAPPER_NAMES
@@ -96,6 +102,7 @@ class EvalSpec:
         if self.max_steps < 1:
             raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
         parse_velocity(self.velocity)  # validates
+        ppc_config(self.ppc)  # validates
         import gymnasium as gym
 
         import movebench  # noqa: F401  (registers the envs)
@@ -124,6 +131,68 @@ def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
         except ValueError:
             raise ValueError(f"velocity: {k.strip()}={v!r} is not a number in {spec!r}") from None
     return kind, kwargs
+
+
+#: What an evaluation changes in :class:`ppc_opt.PPCConfig`'s deployment defaults.
+#: No wall-clock limit on the QP: simulated time stands still while a solver runs,
+#: and a 1 ms budget made results depend on the machine's load (on a loaded 2-core
+#: machine 5 of 88 learned-policy episodes changed through ``time_limit`` fallbacks).
+#: Solve times are still measured per reset (``solve_time_s`` in the trace).
+EVAL_PPC_DEFAULTS: dict[str, Any] = {"solver_time_limit_s": None}
+
+
+def _split_top_level(text: str) -> list[str]:
+    """``text`` split at commas outside parentheses/brackets."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "(["
+        depth -= ch in ")]"
+        if ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return [it.strip() for it in items if it.strip()]
+
+
+def parse_ppc_overrides(spec: str) -> dict[str, Any]:
+    """``"grasp_radius_m=0.015,solver_time_limit_s=none"`` -> ``{"grasp_radius_m": 0.015, ...}``.
+
+    Keys must be :class:`ppc_opt.PPCConfig` fields; values are Python literals
+    (``none``, ``true``, ``false`` accepted in any case).
+    """
+    import ast
+    from dataclasses import fields
+
+    from ppc_opt import PPCConfig
+
+    names = {f.name for f in fields(PPCConfig)}
+    out: dict[str, Any] = {}
+    for item in _split_top_level(spec):
+        k, eq, v = item.partition("=")
+        k, v = k.strip(), v.strip()
+        if not eq or not k:
+            raise ValueError(f"ppc: expected key=value pairs, got {item!r} in {spec!r}")
+        if k not in names:
+            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(names)}")
+        v = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
+        try:
+            out[k] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k] = v  # a string option, e.g. solver=osqp
+    return out
+
+
+def ppc_config(spec: str = ""):
+    """The :class:`ppc_opt.PPCConfig` of an evaluation: :data:`EVAL_PPC_DEFAULTS` plus ``spec``."""
+    from ppc_opt import PPC, PPCConfig
+
+    overrides = parse_ppc_overrides(spec)
+    try:
+        cfg = PPCConfig(**{**EVAL_PPC_DEFAULTS, **overrides})
+        PPC(cfg)  # validates every field
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"ppc: {exc}") from exc
+    return cfg
 
 
 def make_velocity(spec: str):
@@ -302,6 +371,7 @@ def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
     kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps, "timing": spec.timing}
     if name.startswith("ppc_"):
         kwargs["velocity"] = make_velocity(spec.velocity)
+        kwargs["config"] = ppc_config(spec.ppc)
         kwargs["jacobian_fn"] = kin.jacobian_pos
     return make_wrapper(name, policy, **kwargs)
 

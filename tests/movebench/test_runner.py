@@ -162,3 +162,55 @@ def test_bad_specs_are_refused():
     assert EvalSpec(envs=("MoveBench-Static-v1",), trials=2).keys("open_loop") == [
         EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 0),
         EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 1)]
+
+
+# ------------------------------------------------------------------ PPC config of a run
+
+
+def test_eval_ppc_config_defaults_to_no_wall_clock_limit():
+    from movebench.runner import EVAL_PPC_DEFAULTS, ppc_config
+    from ppc_opt import PPCConfig
+
+    cfg = ppc_config("")
+    assert EVAL_PPC_DEFAULTS == {"solver_time_limit_s": None}
+    assert cfg.solver_time_limit_s is None
+    # everything else is the deployment default
+    assert cfg == PPCConfig(solver_time_limit_s=None)
+    assert ppc_config("solver_time_limit_s=0.001").solver_time_limit_s == 0.001
+
+
+def test_eval_ppc_overrides_parse_literals_tuples_and_strings():
+    from movebench.runner import parse_ppc_overrides, ppc_config
+
+    got = parse_ppc_overrides("grasp_radius_m=0, workspace_lo_m=(-0.3,-0.3,0.0),backend=osqp,use_alpha=FALSE,"
+                              "solver_time_limit_s=none")
+    assert got == {"grasp_radius_m": 0, "workspace_lo_m": (-0.3, -0.3, 0.0), "backend": "osqp",
+                   "use_alpha": False, "solver_time_limit_s": None}
+    cfg = ppc_config("grasp_radius_m=0.015,lam=2")
+    assert (cfg.grasp_radius_m, cfg.lam) == (0.015, 2)
+
+
+@pytest.mark.parametrize("spec, match", [
+    ("foo=1", "'foo' is not a PPCConfig field"),
+    ("grasp_radius_m", "expected key=value"),
+    ("lam=-1", "config.lam"),
+    ("grasp_radius_m=-0.01", "config.grasp_radius_m"),
+])
+def test_eval_ppc_overrides_reject_bad_input(spec, match):
+    from movebench.runner import ppc_config
+
+    with pytest.raises(ValueError, match=match):
+        ppc_config(spec)
+    with pytest.raises(ValueError, match=match):
+        EvalSpec(envs=("MoveBench-Static-v1",), ppc=spec)
+
+
+def test_eval_ppc_overrides_reach_the_wrapper_and_its_recorded_config():
+    from movebench.kinematics import XArm6Kinematics
+    from movebench.runner import build_wrapper, make_policy
+
+    spec = EvalSpec(envs=("MoveBench-Static-v1",), ppc="grasp_radius_m=0.015")
+    w = build_wrapper("ppc_auto", make_policy("scripted"), spec, XArm6Kinematics())
+    assert w.ppc.config.grasp_radius_m == 0.015 and w.ppc.config.solver_time_limit_s is None
+    assert w.config()["ppc"]["grasp_radius_m"] == 0.015
+    assert w.config()["ppc"]["solver_time_limit_s"] is None
