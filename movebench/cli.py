@@ -4,6 +4,7 @@
     movebench demos --envs all --count 1000 --out demos/ --workers 2
     movebench replay demos/MoveBench-MovingHard-v1.h5 [ManiSkill replay options...]
     movebench train --demos demos/ --out ckpt/bc
+    movebench export-lerobot --demos demos/ --out lerobot/movebench --repo-id you/movebench
     movebench eval --policy scripted --wrappers open_loop,ppc_auto --envs all --trials 100 --out runs/x
     movebench report --results runs/x
 
@@ -115,12 +116,38 @@ def _cmd_train(args) -> int:
     return run(args)
 
 
+def _add_video(sub) -> None:
+    from movebench.video import add_parser
+
+    add_parser(sub)
+
+
+def _cmd_video(args) -> int:
+    from movebench.video import run
+
+    return run(args)
+
+
+def _add_export_lerobot(sub) -> None:
+    from movebench.lerobot_export import add_parser
+
+    add_parser(sub)
+
+
+def _cmd_export_lerobot(args) -> int:
+    from movebench.lerobot_export import run
+
+    return run(args)
+
+
 SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "demos": (_add_demos, _cmd_demos),
     "replay": (_add_replay, _cmd_replay),
     "eval": (_add_eval, _cmd_eval),
     "report": (_add_report, _cmd_report),
     "train": (_add_train, _cmd_train),
+    "video": (_add_video, _cmd_video),
+    "export-lerobot": (_add_export_lerobot, _cmd_export_lerobot),
 }
 
 
