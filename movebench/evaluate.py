@@ -134,16 +134,47 @@ def executor_from_args(args: argparse.Namespace):
 
 def add_report_parser(sub) -> None:
     p = sub.add_parser("report", help="rebuild report.md / report.json / plots from a results folder")
-    p.add_argument("--results", required=True, help="folder with *.jsonl results files")
+    p.add_argument("--results", required=True, nargs="+", metavar="DIR",
+                   help="folder(s) with *.jsonl results files; several combine runs whose episodes do not overlap")
     p.add_argument("--out", default=None, help="output folder (default: the results folder)")
     p.add_argument("--bare", default="open_loop", help="wrapper the gains are measured against")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from movebench.runner import load_records
+    from movebench.runner import load_records, results_sources
 
-    records = load_records(args.results)
+    try:
+        records = load_records(*args.results)
+    except ValueError as exc:
+        raise SystemExit(f"--{exc}") from exc  # "--results: ..."
     if not records:
-        raise SystemExit(f"--results: no episode records in {args.results!r} (expected *.jsonl files)")
-    print(write_outputs(records, args.out or args.results, bare_wrapper=args.bare))
+        raise SystemExit(f"--results: no episode records in {args.results} (expected *.jsonl files)")
+    out = Path(args.out or args.results[0])
+    md = write_outputs(records, out, bare_wrapper=args.bare)
+    md += "\n" + sources_markdown(results_sources(*args.results))
+    (out / "report.md").write_text(md)
+    print(md)
     return 0
+
+
+def sources_markdown(sources: Sequence[dict]) -> str:
+    """A "Sources" section: which results file (and code version) each row comes from."""
+    lines = ["## Sources", "", "| file | policy | wrapper | episodes | git commit | PPC overrides |", "|---|---|---|---|---|---|"]
+    for s in sources:
+        code = s["code"]
+        commit = (code.get("git_commit") or "-")[:10] + (" (+diff)" if code.get("git_diff_sha256") else "")
+        ppc = "-" if s["ppc"] is None else _ppc_overrides_text(s["ppc"])
+        lines.append(f"| `{Path(s['file']).name}` | {s['policy']} | {s['wrapper']} | {s['episodes']} | `{commit}` | {ppc} |")
+    return "\n".join(lines) + "\n"
+
+
+def _ppc_overrides_text(ppc: dict) -> str:
+    """The fields of a recorded PPCConfig that differ from the deployment defaults."""
+    from dataclasses import asdict
+
+    from movebench.results import json_safe
+    from ppc_opt import PPCConfig
+
+    default = json_safe(asdict(PPCConfig()))
+    diff = [f"{k}={v}" for k, v in ppc.items() if default.get(k) != v]
+    return ", ".join(diff) if diff else "none"

@@ -502,12 +502,45 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, disable=not enabled, unit="ep", dynamic_ncols=True, desc="movebench eval")
 
 
-def load_records(out_dir: str | os.PathLike) -> list[EpisodeRecord]:
-    """All episode records of every results file in ``out_dir`` (sorted by key)."""
-    from movebench.results import read_results
+def load_records(*out_dirs: str | os.PathLike) -> list[EpisodeRecord]:
+    """All episode records of every results file in ``out_dirs`` (sorted by key).
 
+    Several folders combine runs, e.g. new wrappers beside an earlier bare run; an
+    episode key found in two files is refused (ValueError naming both), since the
+    report would otherwise count it twice.
+    """
     records: list[EpisodeRecord] = []
-    for p in sorted(Path(out_dir).glob("*.jsonl")):
-        _, recs = read_results(p)
+    seen: dict[EpisodeKey, Path] = {}
+    for path, _, recs in _results_files(out_dirs):
+        for r in recs:
+            if r.key in seen:
+                raise ValueError(f"results: episode {r.key} is in both {seen[r.key]} and {path}; "
+                                 "pass folders whose runs do not overlap")
+            seen[r.key] = path
         records.extend(recs)
     return sorted(records, key=lambda r: r.key)
+
+
+def results_sources(*out_dirs: str | os.PathLike) -> list[dict[str, Any]]:
+    """Provenance of each results file in ``out_dirs``: file, policy, wrapper, episodes,
+    code version (git commit, uncommitted-diff hash) and the PPC configuration."""
+    rows = []
+    for path, header, recs in _results_files(out_dirs):
+        cfg = header.get("config", {})
+        wrapper = cfg.get("wrapper", {})
+        rows.append({"file": str(path), "policy": cfg.get("policy", {}).get("spec"), "wrapper": wrapper.get("name"),
+                     "episodes": len(recs), "code": cfg.get("code", {}), "ppc": wrapper.get("ppc")})
+    return rows
+
+
+def _results_files(out_dirs: Sequence[str | os.PathLike]):
+    from movebench.results import read_results
+
+    if not out_dirs:
+        raise ValueError("results: expected at least one results folder")
+    for d in out_dirs:
+        if not Path(d).is_dir():
+            raise ValueError(f"results: {str(d)!r} is not a folder")
+        for p in sorted(Path(d).glob("*.jsonl")):
+            header, recs = read_results(p)
+            yield p, header, recs

@@ -214,3 +214,36 @@ def test_eval_ppc_overrides_reach_the_wrapper_and_its_recorded_config():
     assert w.ppc.config.grasp_radius_m == 0.015 and w.ppc.config.solver_time_limit_s is None
     assert w.config()["ppc"]["grasp_radius_m"] == 0.015
     assert w.config()["ppc"]["solver_time_limit_s"] is None
+
+
+# ------------------------------------------------------------------ reports over several folders
+
+
+def test_report_combines_folders_and_refuses_overlapping_runs(smoke_run, tmp_path):
+    import shutil
+
+    from movebench.cli import main
+    from movebench.runner import results_sources
+
+    out, records = smoke_run
+    a, b = tmp_path / "bare", tmp_path / "ppc"
+    a.mkdir(), b.mkdir()
+    shutil.copy(out / "scripted__open_loop.jsonl", a)
+    shutil.copy(out / "scripted__ppc_auto.jsonl", b)
+    assert load_records(a, b) == records
+    src = {s["wrapper"]: s for s in results_sources(a, b)}
+    assert {w: s["episodes"] for w, s in src.items()} == {"open_loop": 4, "ppc_auto": 4}
+    assert src["open_loop"]["ppc"] is None and src["ppc_auto"]["ppc"]["solver_time_limit_s"] is None
+
+    assert main(["report", "--results", str(a), str(b), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Sources" in md and "| `scripted__ppc_auto.jsonl` | scripted | ppc_auto | 4 |" in md
+    assert "solver_time_limit_s=None" in md  # the evaluation default, shown as an override
+
+    shutil.copy(out / "scripted__open_loop.jsonl", b)
+    with pytest.raises(ValueError, match="is in both"):
+        load_records(a, b)
+    with pytest.raises(SystemExit, match="--results: episode .* is in both"):
+        main(["report", "--results", str(a), str(b)])
+    with pytest.raises(ValueError, match="is not a folder"):
+        load_records(tmp_path / "missing")
