@@ -109,10 +109,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from movebench.runner import EvalSpec, run_eval
 
     executor = executor_from_args(args)  # a bad --executor combination fails before anything loads
-    spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
-                    trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay, timing=args.timing,
-                    velocity=args.velocity, max_steps=args.max_steps, keep_trajectory=not args.no_trajectory,
-                    ppc=args.ppc)
+    try:
+        spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
+                        trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay,
+                        timing=args.timing, velocity=args.velocity, max_steps=args.max_steps,
+                        keep_trajectory=not args.no_trajectory, ppc=args.ppc)
+    except ValueError as exc:  # a bad spec is refused before anything runs, without a traceback
+        raise SystemExit(f"movebench eval: {exc}") from exc
     records = run_eval(spec, args.out, executor=executor, progress=not args.quiet)
     print(write_outputs(records, args.out))
     return 0

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import time
+import types
 from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ from movebench.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, Result
 
 if TYPE_CHECKING:
     from movebench.executors import Executor
+    from ppc_opt import PPCConfig
 
 DT_S = 0.05
 MAX_STEPS = 200
@@ -159,44 +161,91 @@ def _split_top_level(text: str) -> list[str]:
     return [it.strip() for it in items if it.strip()]
 
 
+def _accepts_str(hint: Any) -> bool:
+    """Whether a PPCConfig field's type admits a bare string (str, a Literal of str, a union with str)."""
+    import typing
+
+    if hint is str:
+        return True
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is typing.Literal:
+        return all(isinstance(a, str) for a in args)
+    return any(_accepts_str(a) for a in args) if typing.get_origin(hint) in (typing.Union, types.UnionType) else False
+
+
 def parse_ppc_overrides(spec: str) -> dict[str, Any]:
     """``"grasp_radius_m=0.015,solver_time_limit_s=none"`` -> ``{"grasp_radius_m": 0.015, ...}``.
 
-    Keys must be :class:`ppc_opt.PPCConfig` fields; values are Python literals
-    (``none``, ``true``, ``false`` accepted in any case).
+    Parameters
+    ----------
+    spec : str
+        Comma-separated ``key=value`` pairs; keys are :class:`ppc_opt.PPCConfig` fields,
+        values Python literals (``none``, ``true``, ``false`` in any case; tuples in
+        parentheses). A bare word is taken as a string only for string-typed fields
+        (``backend=osqp``, ``latch_sticky=paper``); an integer for a float field is
+        converted (``lam=2`` and ``lam=2.0`` are the same configuration).
+
+    Raises
+    ------
+    ValueError
+        A pair without ``=``, an unknown or repeated field, or a value of the wrong kind.
     """
     import ast
-    from dataclasses import fields
+    import typing
 
     from ppc_opt import PPCConfig
 
-    names = {f.name for f in fields(PPCConfig)}
+    hints = typing.get_type_hints(PPCConfig)
     out: dict[str, Any] = {}
     for item in _split_top_level(spec):
         k, eq, v = item.partition("=")
         k, v = k.strip(), v.strip()
         if not eq or not k:
             raise ValueError(f"ppc: expected key=value pairs, got {item!r} in {spec!r}")
-        if k not in names:
-            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(names)}")
-        v = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
+        if k not in hints:
+            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(hints)}")
+        if k in out:
+            raise ValueError(f"ppc: {k} is given twice in {spec!r}")
+        literal = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
         try:
-            out[k] = ast.literal_eval(v)
+            value = ast.literal_eval(literal)
         except (ValueError, SyntaxError):
-            out[k] = v  # a string option, e.g. solver=osqp
+            if not _accepts_str(hints[k]):
+                raise ValueError(f"ppc: {k}: expected a value of type {hints[k]}, got {v!r}") from None
+            value = v
+        if hints[k] is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        out[k] = value
     return out
 
 
-def ppc_config(spec: str = ""):
-    """The :class:`ppc_opt.PPCConfig` of an evaluation: :data:`EVAL_PPC_DEFAULTS` plus ``spec``."""
+def ppc_config(spec: str = "") -> PPCConfig:
+    """The :class:`ppc_opt.PPCConfig` of an evaluation: :data:`EVAL_PPC_DEFAULTS` plus ``spec``.
+
+    Checks what would otherwise only fail inside every episode: each field's value
+    (:class:`ppc_opt.PPC`), that the QP backend is installed, ``dt_s`` equal to the
+    env's control period and one ``qdot_max_radps`` entry per xArm6 joint.
+
+    Raises
+    ------
+    ValueError
+        Naming the field (message prefix ``ppc:``).
+    """
     from ppc_opt import PPC, PPCConfig
+    from ppc_opt.validation import backend
 
     overrides = parse_ppc_overrides(spec)
     try:
         cfg = PPCConfig(**{**EVAL_PPC_DEFAULTS, **overrides})
         PPC(cfg)  # validates every field
+        backend(cfg.backend)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"ppc: {exc}") from exc
+    if cfg.dt_s != DT_S:
+        raise ValueError(f"ppc: dt_s: fixed by the env's control period {DT_S} s, got {cfg.dt_s}")
+    if len(cfg.qdot_max_radps) != 6:
+        raise ValueError(f"ppc: qdot_max_radps: expected 6 values (rad/s, one per xArm6 joint), "
+                         f"got {len(cfg.qdot_max_radps)}")
     return cfg
 
 

@@ -221,6 +221,13 @@ def backend(name: str):
     return s
 
 
+def reset_backend(name: str) -> None:
+    """Cold-start the cached backend ``name`` (:meth:`solvers.base.Backend.reset`); no-op if unused."""
+    s = _SOLVERS.get(name)
+    if s is not None:
+        s.reset()
+
+
 _NORMS: dict[str, str] = {}
 
 

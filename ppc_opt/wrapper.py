@@ -34,7 +34,7 @@ from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction
 from ppc_opt.correct import correct as _correct
 from ppc_opt.correct import identity as _identity
-from ppc_opt.validation import validate_config
+from ppc_opt.validation import reset_backend, validate_config
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch
@@ -196,7 +196,14 @@ class PPC:
     # ------------------------------------------------------------------ state
 
     def reset_episode(self) -> None:
-        """Clear the latch, the filter, the TCP history and the trace (new episode)."""
+        """Clear the latch, the filter, the TCP history and the trace (new episode).
+
+        Also cold-starts the QP backend (its workspaces and warm starts, shared by the
+        process): an episode's corrections then do not depend on the problems solved
+        before it, so an evaluation's results do not depend on which worker process
+        ran which episodes.
+        """
+        reset_backend(self.config.backend)
         self.latch.reset()
         self.alpha_filter.reset()
         self._tcp_hist.clear()

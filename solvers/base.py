@@ -97,6 +97,16 @@ class Backend(abc.ABC):
         self.solve_count = 0
         self._workspaces: OrderedDict[Any, Any] = OrderedDict()
 
+    def reset(self) -> None:
+        """Drop every workspace, and with it every warm start.
+
+        The next solve of any structure builds its workspace afresh and starts cold,
+        exactly as in a new process: a sequence of solves after ``reset()`` gives the
+        same solutions and iteration counts whatever was solved before. ``setup_count``
+        and ``solve_count`` keep counting.
+        """
+        self._workspaces.clear()
+
     def __repr__(self) -> str:
         changed = {k: v for k, v in self.options.items()
                    if k != "time_limit_s" and self.defaults.get(k) != v}

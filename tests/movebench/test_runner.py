@@ -184,8 +184,10 @@ def test_eval_ppc_overrides_parse_literals_tuples_and_strings():
 
     got = parse_ppc_overrides("grasp_radius_m=0, workspace_lo_m=(-0.3,-0.3,0.0),backend=osqp,use_alpha=FALSE,"
                               "solver_time_limit_s=none")
-    assert got == {"grasp_radius_m": 0, "workspace_lo_m": (-0.3, -0.3, 0.0), "backend": "osqp",
+    assert got == {"grasp_radius_m": 0.0, "workspace_lo_m": (-0.3, -0.3, 0.0), "backend": "osqp",
                    "use_alpha": False, "solver_time_limit_s": None}
+    assert isinstance(got["grasp_radius_m"], float)  # lam=2 and lam=2.0 are one configuration
+    assert parse_ppc_overrides("latch_sticky=paper") == {"latch_sticky": "paper"}
     cfg = ppc_config("grasp_radius_m=0.015,lam=2")
     assert (cfg.grasp_radius_m, cfg.lam) == (0.015, 2)
 
@@ -195,6 +197,11 @@ def test_eval_ppc_overrides_parse_literals_tuples_and_strings():
     ("grasp_radius_m", "expected key=value"),
     ("lam=-1", "config.lam"),
     ("grasp_radius_m=-0.01", "config.grasp_radius_m"),
+    ("grasp_radius_m=0.01=2", "grasp_radius_m: expected a value of type"),
+    ("lam=2,lam=3", "lam is given twice"),
+    ("backend=nope", "config.backend"),
+    ("dt_s=0.1", "dt_s: fixed by the env's control period"),
+    ("qdot_max_radps=(1.0,1.0)", "qdot_max_radps: expected 6 values"),
 ])
 def test_eval_ppc_overrides_reject_bad_input(spec, match):
     from movebench.runner import ppc_config

@@ -424,3 +424,26 @@ def test_window_respects_latch_and_bounds_for_any_stream(stream, mode):
         if not any(v):
             assert out.chunk.tobytes() == chunk[:out.k_exec].tobytes()
     assert len(ppc.trace) == len(stream)
+
+
+def test_reset_episode_cold_starts_the_qp_backend():
+    """An episode's QP corrections do not depend on what the process solved before:
+    after ``reset_episode`` the same inputs give bit-identical chunks and iterations."""
+    rng = np.random.default_rng(5)
+    ppc = PPC(mode="qp")
+    chunk = np.zeros((16, 7))
+    chunk[:, 0] = 0.012
+    inputs = [(chunk, rng.normal(0.0, 0.004, 3)) for _ in range(6)]
+
+    def episode():
+        ppc.reset_episode()
+        out = [ppc.correct(c, v) for c, v in inputs]
+        return [o.chunk for o in out], [t.iterations for t in ppc.trace]
+
+    first = episode()
+    for c, v in reversed(inputs):  # other problems in between, leaving warm state behind
+        ppc.correct(c, 1.5 * v)
+    second = episode()
+    assert first[1] == second[1] and any(i > 0 for i in first[1])
+    for a, b in zip(first[0], second[0]):
+        np.testing.assert_array_equal(a, b)

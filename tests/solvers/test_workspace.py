@@ -117,3 +117,23 @@ def test_osqp_polish_recovers_a_stalled_admm():
     np.testing.assert_allclose(sol.x, exact.x, atol=1e-8, rtol=1e-8)
     opt = solvers.check_optimality(problem, sol.x, sol.y, sol.z)
     assert opt.is_optimal(1e-9), opt
+
+
+def test_reset_makes_the_next_solves_those_of_a_fresh_backend(case, backend):
+    """After ``reset()`` a sequence of solves is bit-identical (x and iteration counts)
+    to the same sequence on a new instance, whatever was solved before."""
+    rng = np.random.default_rng(17)
+    history = [active_qp(rng, w) for w in (4, 8, 4, 8, 4)]
+    sequence = [_perturbed(active_qp(rng, w), rng) for w in (4, 4, 8, 4)]
+    for p in history:
+        backend.solve(p)
+    built = backend.setup_count
+    backend.reset()
+    after = [backend.solve(p) for p in sequence]
+    fresh = case.make()
+    expected = [fresh.solve(p) for p in sequence]
+    for got, want in zip(after, expected):
+        assert got.status == want.status == "solved"
+        np.testing.assert_array_equal(got.x, want.x)
+        assert got.iterations == want.iterations
+    assert backend.setup_count == built + fresh.setup_count  # counting goes on
