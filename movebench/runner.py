@@ -404,13 +404,14 @@ class EpisodeWorker:
 
     def env(self, env_id: str):
         if env_id not in self.envs:
-            import gymnasium as gym
-
-            import movebench  # noqa: F401  (registers the envs)
-
-            self.envs[env_id] = gym.make(env_id, obs_mode="state_dict", render_backend="cpu",
-                                         max_episode_steps=self.spec.max_steps)
+            self.envs[env_id] = make_env(env_id, max_steps=self.spec.max_steps)
         return self.envs[env_id]
+
+    def close(self) -> None:
+        """Close every env this worker made (SAPIEN scenes, renderer)."""
+        envs, self.envs = self.envs, {}
+        for env in envs.values():
+            env.close()
 
     def wrapper(self, name: str):
         if name not in self.wrappers:
@@ -424,6 +425,28 @@ class EpisodeWorker:
     def fingerprint(self) -> dict[str, Any]:
         """This process's code and policy (:func:`worker_fingerprint`)."""
         return worker_fingerprint(self.spec.policy, self.policy)
+
+
+#: How every evaluation env is made (:func:`make_env`); recorded in each results header.
+ENV_CONFIG: dict[str, Any] = {"control_mode": "pd_ee_target_delta_pose", "obs_mode": "state_dict"}
+
+
+def make_env(env_id: str, *, max_steps: int = MAX_STEPS, **gym_kwargs: Any):
+    """The MoveBench env ``env_id`` as evaluations make it (CPU physics and renderer,
+    ``state_dict`` observations); ``gym_kwargs`` add options such as
+    ``render_mode="rgb_array"`` (:mod:`movebench.video`) without changing the episode."""
+    import gymnasium as gym
+
+    import movebench  # noqa: F401  (registers the envs)
+
+    return gym.make(env_id, obs_mode=ENV_CONFIG["obs_mode"], render_backend="cpu",
+                    max_episode_steps=max_steps, **gym_kwargs)
+
+
+def results_config(spec: EvalSpec, wrapper: Any, policy: Any) -> dict[str, Any]:
+    """The configuration a results file of ``spec`` under ``wrapper`` records (and resumes on)."""
+    return run_config(policy=policy_config(spec.policy, policy), wrapper=wrapper.config(),
+                      env={"max_steps": spec.max_steps, **ENV_CONFIG})
 
 
 def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
@@ -507,10 +530,7 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1, ex
     files: dict[str, ResultsFile] = {}
     todo: list[EpisodeKey] = []
     for w in spec.wrappers:
-        wr = build_wrapper(w, probe_policy, spec, kin)
-        cfg = run_config(policy=policy_config(spec.policy, probe_policy), wrapper=wr.config(),
-                         env={"max_steps": spec.max_steps, "control_mode": "pd_ee_target_delta_pose",
-                              "obs_mode": "state_dict"})
+        cfg = results_config(spec, build_wrapper(w, probe_policy, spec, kin), probe_policy)
         files[w] = ResultsFile(results_path(out, spec, w), cfg)
         todo.extend(files[w].pending(spec.keys(w)))
     # Seed-major, every env and wrapper per seed: a partial run already compares every
