@@ -523,12 +523,18 @@ def export_lerobot(demos: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     tmp = out.parent / f".{out.name}.export-{os.getpid()}"
     old = out.parent / f".{out.name}.replaced-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
+    moved = False
     try:
         summary = write_dataset(tmp, episodes, repo_id=repo_id, data_files_size_in_mb=data_files_size_in_mb,
                                 chunks_size=chunks_size)
         if out.exists():
             out.rename(old)  # an existing dataset (checked above) or an empty folder
+            moved = True
         tmp.rename(out)
+    except BaseException:
+        if moved and not out.exists():  # the new one could not take its place: put the old one back
+            old.rename(out)
+        raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     shutil.rmtree(old, ignore_errors=True)

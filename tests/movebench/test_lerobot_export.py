@@ -370,3 +370,32 @@ def test_feature_stats_match_numpy(n, d, seed):
     assert feature_stats(np.arange(n))["min"].dtype == np.int64  # integer columns keep integer min/max
     with pytest.raises(ValueError, match=r"expected shape \(N >= 1,\)"):
         feature_stats(np.zeros((0, 3)))
+
+
+def test_feature_stats_closed_form_values():
+    # 0..100: every linear quantile q is 100 q exactly; std (ddof 0) = sqrt((101^2 - 1) / 12)
+    s = feature_stats(np.arange(101, dtype=np.float32)[:, None])
+    assert s["min"].tolist() == [0.0] and s["max"].tolist() == [100.0] and s["count"].tolist() == [101]
+    assert s["mean"].tolist() == [50.0]
+    np.testing.assert_allclose(s["std"], [np.sqrt((101**2 - 1) / 12)], rtol=1e-12)
+    for key in QUANTILE_KEYS:
+        assert s[key].tolist() == [float(int(key[1:]))], key
+
+
+@pytest.mark.sim
+def test_a_failed_replace_puts_the_old_dataset_back(demo_dir, tmp_path, monkeypatch):
+    out = tmp_path / "ds"
+    export_lerobot([demo_dir / f"{ENVS[1]}.h5"], out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    real_rename = Path.rename
+
+    def rename(self, target):
+        if self.name.startswith(".ds.export-"):
+            raise OSError("simulated: the new dataset cannot be moved into place")
+        return real_rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", rename)
+    with pytest.raises(OSError, match="simulated"):
+        export_lerobot([demo_dir], out, overwrite=True)
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no temp or replaced folder left
