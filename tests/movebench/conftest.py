@@ -47,3 +47,24 @@ def make_env():
     yield make
     for env in cache.values():
         env.close()
+
+
+@pytest.fixture(scope="session")
+def make_demo_dir(tmp_path_factory):
+    """``make(env_ids, count=2)``: a folder of real oracle demonstrations
+    (:func:`movebench.demos.generate_many`, one episode per shard), made once per
+    (env_ids, count) in the session."""
+    from movebench.demos import generate_many
+
+    cache = {}
+
+    def make(env_ids, count: int = 2):
+        key = (tuple(env_ids), count)
+        if key not in cache:
+            out = tmp_path_factory.mktemp("demos")
+            summaries = generate_many(list(env_ids), count, out, shard_size=1, progress=False)
+            assert [s.episodes for s in summaries] == [count] * len(env_ids)
+            cache[key] = out
+        return cache[key]
+
+    return make

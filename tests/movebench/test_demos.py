@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from movebench.demos import DEMO_SEED_OFFSET, generate_demos, generate_many
+from movebench.demos import DEMO_SEED_OFFSET, generate_demos
 
 pytestmark = pytest.mark.sim
 
@@ -17,11 +17,8 @@ ENVS = ["MoveBench-MovingHard-v1", "MoveBench-Teleport-v1"]
 
 
 @pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    summaries = generate_many(ENVS, 2, out, shard_size=1, progress=False)
-    assert [s.episodes for s in summaries] == [2, 2]
-    return out
+def demo_dir(make_demo_dir):
+    return make_demo_dir(ENVS)
 
 
 def test_files_load_with_maniskill_dataset(demo_dir):

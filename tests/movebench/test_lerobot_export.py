@@ -14,7 +14,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from movebench.demos import generate_many
 from movebench.lerobot_export import (
     ACTION_NAMES,
     DATA_PATH,
@@ -34,11 +33,8 @@ STAT_KEYS = ["min", "max", "mean", "std", "count", *QUANTILE_KEYS]  # lerobot's 
 
 
 @pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    summaries = generate_many(ENVS, 2, out, shard_size=1, progress=False)
-    assert [s.episodes for s in summaries] == [2, 2]
-    return out
+def demo_dir(make_demo_dir):
+    return make_demo_dir(ENVS)
 
 
 @pytest.fixture(scope="module")
