@@ -15,6 +15,7 @@ that declares its arguments; register both in ``SUBCOMMANDS``.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from typing import Callable
 
@@ -80,74 +81,23 @@ def _cmd_replay(args) -> int:
     return 0
 
 
-def _add_eval(sub) -> None:
-    from movebench.evaluate import add_eval_parser
+def _lazy(module: str, attr: str) -> Callable:
+    """``module.attr`` called on demand, so ``movebench --help`` imports no simulator."""
+    def call(*args):
+        return getattr(importlib.import_module(module), attr)(*args)
 
-    add_eval_parser(sub)
-
-
-def _cmd_eval(args) -> int:
-    from movebench.evaluate import cmd_eval
-
-    return cmd_eval(args)
+    return call
 
 
-def _add_report(sub) -> None:
-    from movebench.evaluate import add_report_parser
-
-    add_report_parser(sub)
-
-
-def _cmd_report(args) -> int:
-    from movebench.evaluate import cmd_report
-
-    return cmd_report(args)
-
-
-def _add_train(sub) -> None:
-    from movebench.train import add_parser
-
-    add_parser(sub)
-
-
-def _cmd_train(args) -> int:
-    from movebench.train import run
-
-    return run(args)
-
-
-def _add_video(sub) -> None:
-    from movebench.video import add_parser
-
-    add_parser(sub)
-
-
-def _cmd_video(args) -> int:
-    from movebench.video import run
-
-    return run(args)
-
-
-def _add_export_lerobot(sub) -> None:
-    from movebench.lerobot_export import add_parser
-
-    add_parser(sub)
-
-
-def _cmd_export_lerobot(args) -> int:
-    from movebench.lerobot_export import run
-
-    return run(args)
-
-
+#: name -> (declare the subparser, run it)
 SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "demos": (_add_demos, _cmd_demos),
     "replay": (_add_replay, _cmd_replay),
-    "eval": (_add_eval, _cmd_eval),
-    "report": (_add_report, _cmd_report),
-    "train": (_add_train, _cmd_train),
-    "video": (_add_video, _cmd_video),
-    "export-lerobot": (_add_export_lerobot, _cmd_export_lerobot),
+    "eval": (_lazy("movebench.evaluate", "add_eval_parser"), _lazy("movebench.evaluate", "cmd_eval")),
+    "report": (_lazy("movebench.evaluate", "add_report_parser"), _lazy("movebench.evaluate", "cmd_report")),
+    "train": (_lazy("movebench.train", "add_parser"), _lazy("movebench.train", "run")),
+    "video": (_lazy("movebench.video", "add_parser"), _lazy("movebench.video", "run")),
+    "export-lerobot": (_lazy("movebench.lerobot_export", "add_parser"), _lazy("movebench.lerobot_export", "run")),
 }
 
 
