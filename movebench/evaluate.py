@@ -13,9 +13,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from movebench.results import EpisodeRecord
+
+if TYPE_CHECKING:
+    from movebench.executors import Executor
+    from movebench.runner import EvalSpec
 
 #: The comparison methods of the paper, in its table order.
 ALL_WRAPPERS = ("open_loop", "act_te", "bid", "fast_reinfer", "ppc_closed", "ppc_qp", "ppc_auto")
@@ -76,13 +80,18 @@ def _wrappers(spec: str) -> tuple[str, ...]:
     return names
 
 
-def add_eval_parser(sub) -> None:
-    p = sub.add_parser("eval", help="evaluate a chunk policy under execution wrappers (resumable)")
+def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = None) -> None:
+    """Declare the flags that define an episode: ``--policy --wrappers --delay --timing
+    --velocity --ppc --max-steps --no-trajectory``.
+
+    One definition for ``movebench eval`` and ``movebench video``, read back by
+    :func:`spec_from_args`: a video reproduces an evaluated episode when it is given
+    the same values, and a flag added for evaluations is a flag of the video at once.
+    Which episodes run (envs, trials, seeds) is each command's own.
+    """
     p.add_argument("--policy", default="scripted", help="'scripted', 'bc:PATH' or 'lerobot:PATH'")
-    p.add_argument("--wrappers", default="open_loop,ppc_auto", help=f"'all' or comma-separated from {ALL_WRAPPERS}")
-    p.add_argument("--envs", default="all", help="'all' or comma-separated names, e.g. MovingHard,Teleport")
-    p.add_argument("--trials", type=int, default=100, help="seeds per environment (protocol: 100)")
-    p.add_argument("--seed-offset", type=int, default=0, help="first seed (protocol: 0)")
+    p.add_argument("--wrappers", default="open_loop,ppc_auto",
+                   help=wrappers_help or f"'all' or comma-separated from {ALL_WRAPPERS}")
     p.add_argument("--delay", type=int, default=2, help="inference latency in env steps (0 = free)")
     p.add_argument("--timing", default="shift", choices=("shift", "drop"),
                    help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
@@ -92,6 +101,48 @@ def add_eval_parser(sub) -> None:
                    help="PPCConfig overrides for the PPC wrappers, e.g. 'grasp_radius_m=0.015,lam=2' "
                         "(evaluations run the QP without a wall-clock limit unless solver_time_limit_s is given)")
     p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
+    p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
+
+
+def spec_from_args(args: argparse.Namespace, envs: Sequence[str], trials: int, *, seed_offset: int = 0) -> EvalSpec:
+    """The :class:`~movebench.runner.EvalSpec` of :func:`add_episode_args`' flags on ``envs``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed flags of :func:`add_episode_args` (``args.command`` names the command
+        in error messages).
+    envs : sequence of str
+        MoveBench env ids.
+    trials : int
+        Seeds per env.
+    seed_offset : int
+        First seed.
+
+    Raises
+    ------
+    SystemExit
+        Naming the command and the problem (an unknown wrapper, velocity source or
+        PPCConfig field, a negative delay, ...), before anything runs and without a
+        traceback.
+    """
+    from movebench.runner import EvalSpec
+
+    command = getattr(args, "command", None) or "eval"
+    try:
+        return EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(envs), trials=trials,
+                        seed_offset=seed_offset, delay_steps=args.delay, timing=args.timing, velocity=args.velocity,
+                        max_steps=args.max_steps, keep_trajectory=not args.no_trajectory, ppc=args.ppc)
+    except ValueError as exc:
+        raise SystemExit(f"movebench {command}: {exc}") from exc
+
+
+def add_eval_parser(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a chunk policy under execution wrappers (resumable)")
+    add_episode_args(p)
+    p.add_argument("--envs", default="all", help="'all' or comma-separated names, e.g. MovingHard,Teleport")
+    p.add_argument("--trials", type=int, default=100, help="seeds per environment (protocol: 100)")
+    p.add_argument("--seed-offset", type=int, default=0, help="first seed (protocol: 0)")
     p.add_argument("--workers", type=int, default=1,
                    help="episodes at once: processes, or Ray actors with --executor ray; results do not depend on it")
     p.add_argument("--executor", default="process", choices=("process", "ray"),
@@ -100,28 +151,21 @@ def add_eval_parser(sub) -> None:
                    help="with --executor ray: 'auto', 'ray://HOST:PORT' or 'HOST:PORT' of a running cluster "
                         "(default: start a local Ray instance with --workers CPUs)")
     p.add_argument("--out", required=True, help="results folder (resumed if it exists)")
-    p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from movebench.cli import parse_env_ids
-    from movebench.runner import EvalSpec, run_eval
+    from movebench.runner import run_eval
 
     executor = executor_from_args(args)  # a bad --executor combination fails before anything loads
-    try:
-        spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(parse_env_ids(args.envs)),
-                        trials=args.trials, seed_offset=args.seed_offset, delay_steps=args.delay,
-                        timing=args.timing, velocity=args.velocity, max_steps=args.max_steps,
-                        keep_trajectory=not args.no_trajectory, ppc=args.ppc)
-    except ValueError as exc:  # a bad spec is refused before anything runs, without a traceback
-        raise SystemExit(f"movebench eval: {exc}") from exc
+    spec = spec_from_args(args, parse_env_ids(args.envs), args.trials, seed_offset=args.seed_offset)
     records = run_eval(spec, args.out, executor=executor, progress=not args.quiet)
     print(write_outputs(records, args.out))
     return 0
 
 
-def executor_from_args(args: argparse.Namespace):
+def executor_from_args(args: argparse.Namespace) -> Executor:
     """The :class:`movebench.executors.Executor` of ``--executor/--workers/--ray-address``."""
     from movebench.executors import make_executor
 

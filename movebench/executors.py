@@ -1,4 +1,4 @@
-"""Where episodes run: a local process pool (default) or Ray actors (issue 4).
+"""Where episodes run: local worker processes (default) or Ray actors (issue 4).
 
 An executor gets the run's :class:`~movebench.runner.EvalSpec` and the episode keys
 still to do, and yields one :class:`~movebench.results.EpisodeRecord` per key in
@@ -8,25 +8,28 @@ same for every executor, and the results are identical for any executor and work
 count (every episode reconfigures its scene; :mod:`movebench.runner`).
 
 Every worker holds one :class:`~movebench.runner.EpisodeWorker` built by
-:func:`~movebench.runner.make_worker` (one torch thread, ``OMP_NUM_THREADS=1``) and runs
-one episode at a time.
+:func:`~movebench.runner.make_worker` (one torch thread, ``OMP_NUM_THREADS=1``) with
+every env and wrapper of the spec built when it starts, and runs one episode at a time.
 
 * :class:`ProcessExecutor` (``--executor process``): ``workers`` spawned processes on
-  this machine; ``workers=1`` runs in this process.
+  this machine; ``workers=1`` runs in this process. A process that dies (OOM killer,
+  segfault) is replaced and its episode runs again.
 * :class:`RayExecutor` (``--executor ray``): ``workers`` Ray actors (``num_cpus=1``
-  each) on a local Ray instance or a cluster. A lost actor (its node died, its process
-  was killed) loses no finished work -- those records are already in the results
-  files -- and its one in-flight episode is retried on the remaining actors. The run
-  stops with :class:`WorkersLostError` when no actor is left, and with
-  :class:`EpisodeKillsWorkersError` when one episode was in flight on
-  ``max_episode_retries + 1`` actors that were all lost (a crash inside the episode,
-  not a lost node); re-running the same command resumes either way.
+  each) on a local Ray instance or a cluster. An actor that fails to start is left
+  out; a lost actor (its node died, its process was killed) is not replaced, and its
+  episode runs again on the others. The run stops with :class:`WorkersLostError` when
+  no actor is left; re-running the same command resumes.
+
+Both share :class:`EpisodeQueue`: a lost worker loses no finished work (those records
+are already in the results files), its one in-flight episode goes back to the front of
+the queue, and an episode that was in flight on ``max_episode_retries + 1`` lost workers
+(a crash inside the episode, not a lost node) is given up as a failed record (SPEC §7:
+an error in one episode is recorded and the run goes on).
 
 Ray is an optional dependency (``pip install 'ppc-opt[ray]'``), imported only when a
-:class:`RayExecutor` is made. On a cluster every node needs the same ppc-opt and the
-policy's checkpoint at the same path; each actor's code and checkpoint are compared with
-the driver's when it starts (:class:`WorkerMismatchError`). See docs/evaluation.md,
-"Executors".
+:class:`RayExecutor` is made. On a cluster every node needs the same software stack and
+the policy's checkpoint at the same path; each actor's is compared with the driver's
+when it starts (:class:`WorkerMismatchError`). See docs/evaluation.md, "Executors".
 """
 from __future__ import annotations
 
@@ -36,11 +39,14 @@ import os
 import re
 from abc import ABC, abstractmethod
 from collections import Counter, deque
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterator, Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
-from movebench.results import EpisodeKey, EpisodeRecord
+from movebench.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, code_version
 
 if TYPE_CHECKING:
     from movebench.runner import EpisodeWorker, EvalSpec
@@ -52,6 +58,10 @@ EXECUTORS: tuple[str, ...] = ("process", "ray")
 
 _RAY_EXTRA = "pip install 'ppc-opt[ray]'"
 _ADDRESS = re.compile(r"^(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)$")
+
+#: Builds a worker's :class:`~movebench.runner.EpisodeWorker` from the spec, in the
+#: worker's process (default :func:`movebench.runner.make_worker`).
+WorkerFactory = Callable[["EvalSpec"], "EpisodeWorker"]
 
 
 class ExecutorError(RuntimeError):
@@ -75,21 +85,8 @@ class WorkersLostError(ExecutorError):
         self.remaining = remaining
 
 
-class EpisodeKillsWorkersError(ExecutorError):
-    """One episode took down several workers: a crash inside it, not a lost node.
-
-    Attributes
-    ----------
-    key : EpisodeKey
-    """
-
-    def __init__(self, message: str, key: EpisodeKey) -> None:
-        super().__init__(message)
-        self.key = key
-
-
 class WorkerMismatchError(ExecutorError):
-    """A worker runs other code or another checkpoint than the driver.
+    """A worker runs another software stack or checkpoint than the driver.
 
     Attributes
     ----------
@@ -114,10 +111,12 @@ class Executor(ABC):
     workers: int
 
     @abstractmethod
-    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey]) -> Iterator[EpisodeRecord]:
+    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey], *, policy: Any = None) -> Iterator[EpisodeRecord]:
         """Yield one record per key of ``keys``, in completion order.
 
-        Closing the generator early (the driver failed, Ctrl-C) stops the workers.
+        ``policy`` is the driver's loaded chunk policy of ``spec`` (None: loaded here
+        where needed). Closing the generator early (the driver failed, Ctrl-C) stops
+        the workers.
         """
 
 
@@ -125,6 +124,109 @@ def _check_workers(workers: Any) -> int:
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: expected an int >= 1 (worker processes / Ray actors), got {workers!r}")
     return workers
+
+
+def _check_retries(retries: Any) -> int:
+    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+        raise ValueError(f"max_episode_retries: expected an int >= 0, got {retries!r}")
+    return retries
+
+
+def start_worker(spec: EvalSpec, factory: WorkerFactory | None = None) -> EpisodeWorker:
+    """A worker with every env and wrapper of ``spec`` built, so that a node or set-up
+    problem (simulator, renderer, checkpoint) shows when the worker starts, not as an
+    exception outside an episode."""
+    if factory is None:
+        from movebench.runner import make_worker as factory
+    worker = factory(spec)
+    for env_id in spec.envs:
+        worker.env(env_id)
+    for name in spec.wrappers:
+        worker.wrapper(name)
+    return worker
+
+
+def _describe(exc: BaseException | None) -> str:
+    """One line for a worker's loss: the exception raised inside a Ray task or actor
+    constructor, else ``exc``'s first line."""
+    cause = getattr(exc, "cause", None)  # RayTaskError: the exception raised in the actor
+    err = cause if isinstance(cause, BaseException) else exc
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    if getattr(err, "actor_init_failed", False) and lines:  # the message ends with the constructor's error
+        return f"{type(err).__name__}, raised in the actor's constructor: {lines[-1]}"
+    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
+
+
+class EpisodeQueue:
+    """The episode keys still to run and how often each was lost with its worker.
+
+    The bookkeeping both executors share; they keep one episode in flight per worker,
+    so a lost worker names the one key it held.
+
+    Parameters
+    ----------
+    keys : iterable of EpisodeKey
+    max_episode_retries : int
+        How often an episode whose worker was lost runs again.
+    workers_name : str
+        What the workers are called in messages (``"worker processes"``, ``"Ray workers"``).
+    """
+
+    def __init__(self, keys: Iterable[EpisodeKey], *, max_episode_retries: int = 1,
+                 workers_name: str = "workers") -> None:
+        self.pending: deque[EpisodeKey] = deque(keys)
+        self.losses: Counter[EpisodeKey] = Counter()
+        self.finished = 0
+        self.max_episode_retries = _check_retries(max_episode_retries)
+        self.workers_name = workers_name
+
+    def __bool__(self) -> bool:
+        return bool(self.pending)
+
+    def pop(self) -> EpisodeKey:
+        """The next key to run."""
+        return self.pending.popleft()
+
+    def push_back(self, key: EpisodeKey) -> None:
+        """Return ``key`` to the front of the queue without counting a loss (it never ran)."""
+        self.pending.appendleft(key)
+
+    def done(self) -> None:
+        """A record was delivered."""
+        self.finished += 1
+
+    def lost(self, key: EpisodeKey, exc: BaseException, alive: int) -> EpisodeRecord | None:
+        """Count that the worker running ``key`` was lost (``exc``); ``alive`` workers remain.
+
+        Returns
+        -------
+        EpisodeRecord or None
+            The failed record of ``key`` (to be delivered like any record) once it was
+            in flight on ``max_episode_retries + 1`` lost workers; otherwise None, and
+            ``key`` is back at the front of the queue.
+        """
+        self.losses[key] += 1
+        n = self.losses[key]
+        if n > self.max_episode_retries:
+            log.error("episode %s was running on %d %s when each was lost (a crash inside the episode, not a lost "
+                      "node?); it is recorded as failed and the run goes on. Last error: %s",
+                      key, n, self.workers_name, _describe(exc))
+            self.finished += 1
+            msg = f"worker process lost {n} times while running this episode: {_describe(exc)}"
+            return EpisodeRecorder(key).fail(RuntimeError(msg))
+        self.pending.appendleft(key)
+        if alive:
+            log.warning("a worker was lost while running %s (%s); retrying it on the %d remaining %s",
+                        key, _describe(exc), alive, self.workers_name)
+        return None
+
+    def check_workers_left(self, alive: int, exc: BaseException) -> None:
+        """Raise :class:`WorkersLostError` when keys remain but no worker is ``alive``."""
+        if alive == 0 and self.pending:
+            raise WorkersLostError(
+                f"every one of the {self.workers_name} was lost ({self.finished} episodes finished and saved, "
+                f"{len(self.pending)} not run); re-run the same command to resume them. "
+                f"Last error: {_describe(exc)}", self.finished, list(self.pending)) from exc
 
 
 # --------------------------------------------------------------------------- processes
@@ -135,48 +237,149 @@ class ProcessExecutor(Executor):
     """``workers`` spawned processes on this machine (1: run in this process).
 
     ``spawn``, not ``fork``: a forked SAPIEN/PhysX or torch state is not safe to reuse.
+    Each worker process is a one-process :class:`concurrent.futures.ProcessPoolExecutor`:
+    a process that dies (OOM killer, segfault) breaks only its own pool, which names
+    the one episode it held; that worker is replaced and the episode re-queued
+    (:class:`EpisodeQueue`). An exception raised by a worker outside an episode is
+    handled the same way (the process is replaced). With ``workers=1`` the episodes
+    run in this process and such an exception propagates.
+
+    Attributes
+    ----------
+    workers : int
+    max_episode_retries : int
+        How often an episode whose process was lost runs again before it is recorded
+        as failed.
+    worker_factory : callable, optional
+        ``spec -> EpisodeWorker`` run in each worker process (default
+        :func:`movebench.runner.make_worker`); a module-level function, since it is
+        pickled to the spawned processes.
     """
 
     workers: int = 1
+    max_episode_retries: int = 1
+    worker_factory: WorkerFactory | None = None
 
     def __post_init__(self) -> None:
         _check_workers(self.workers)
+        _check_retries(self.max_episode_retries)
 
-    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey]) -> Iterator[EpisodeRecord]:
-        from movebench.runner import make_worker
-
+    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey], *, policy: Any = None) -> Iterator[EpisodeRecord]:
         if not keys:
             return
         if self.workers == 1:
-            worker = make_worker(spec)
-            for key in keys:
-                yield worker.run(key)
+            worker = start_worker(spec, self.worker_factory)
+            try:
+                for key in keys:
+                    yield worker.run(key)
+            finally:
+                worker.close()
             return
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(min(self.workers, len(keys)), initializer=_pool_init, initargs=(spec,)) as pool:
-            yield from pool.imap_unordered(_pool_run, keys, chunksize=1)
+        yield from _run_processes(spec, keys, min(self.workers, len(keys)), self.worker_factory,
+                                  self.max_episode_retries)
 
 
-_POOL_WORKER: EpisodeWorker | None = None
+class _WorkerProcess:
+    """One worker process: a one-process pool started with :func:`_process_start`."""
+
+    def __init__(self, spec: EvalSpec, factory: WorkerFactory | None, ctx: Any) -> None:
+        self.pool = ProcessPoolExecutor(1, mp_context=ctx)
+        # Not the pool's initializer: an initializer's exception is only logged in the
+        # child, while a task's comes back here (a missing checkpoint is named).
+        self.started: Future = self.pool.submit(_process_start, spec, factory)
+
+    def submit(self, key: EpisodeKey) -> Future:
+        return self.pool.submit(_process_run, key)
+
+    def stop(self, kill: bool) -> None:
+        """Shut the process down; ``kill``: at once, even in the middle of an episode."""
+        if kill:
+            if hasattr(self.pool, "kill_workers"):  # Python >= 3.14
+                self.pool.kill_workers()
+            else:
+                for p in list((self.pool._processes or {}).values()):  # what 3.14's kill_workers does
+                    p.kill()
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _pool_init(spec: EvalSpec) -> None:
-    from movebench.runner import make_worker
+def _run_processes(spec: EvalSpec, keys: Sequence[EpisodeKey], n: int, factory: WorkerFactory | None,
+                   max_episode_retries: int) -> Iterator[EpisodeRecord]:
+    ctx = mp.get_context("spawn")
+    queue = EpisodeQueue(keys, max_episode_retries=max_episode_retries, workers_name="worker processes")
+    starting: dict[Future, _WorkerProcess] = {}
+    running: dict[Future, tuple[_WorkerProcess, EpisodeKey]] = {}
+    idle: list[_WorkerProcess] = []
 
-    global _POOL_WORKER
-    _POOL_WORKER = make_worker(spec)
+    def start() -> None:
+        w = _WorkerProcess(spec, factory, ctx)
+        starting[w.started] = w
+
+    def submit() -> None:
+        while idle and queue:
+            w, key = idle.pop(), queue.pop()
+            try:
+                running[w.submit(key)] = (w, key)
+            except BrokenProcessPool:  # died while idle: its episode never started
+                queue.push_back(key)
+                w.stop(kill=True)
+                start()
+
+    for _ in range(n):
+        start()
+    try:
+        while starting or running:
+            done, _ = wait([*starting, *running], return_when=FIRST_COMPLETED)
+            # Finished episodes first: a failed start below must not drop their records.
+            for fut in sorted(done, key=lambda f: f in starting):
+                if fut in starting:
+                    w = starting.pop(fut)
+                    try:
+                        fut.result()
+                    except Exception as exc:  # the set-up every process of this machine shares failed
+                        w.stop(kill=True)
+                        raise ExecutorError(f"a worker process failed to start: {_describe(exc)}") from exc
+                    idle.append(w)
+                    continue
+                w, key = running.pop(fut)
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # BrokenProcessPool: the process died; else run() raised
+                    w.stop(kill=True)
+                    failed = queue.lost(key, exc, alive=len(idle) + len(running) + len(starting) + 1)
+                    if queue:
+                        start()  # the replacement; its start-up is checked like the first ones
+                    if failed is not None:
+                        yield failed
+                    continue
+                idle.append(w)
+                queue.done()
+                yield rec
+            submit()
+    finally:
+        for w in [*starting.values(), *(w for w, _ in running.values())]:
+            w.stop(kill=True)
+        for w in idle:
+            w.stop(kill=False)
 
 
-def _pool_run(key: EpisodeKey) -> EpisodeRecord:
-    if _POOL_WORKER is None:  # pragma: no cover - the pool initializer sets it
-        raise RuntimeError("movebench worker process used before its initializer ran")
-    return _POOL_WORKER.run(key)
+_PROCESS_WORKER: EpisodeWorker | None = None
+
+
+def _process_start(spec: EvalSpec, factory: WorkerFactory | None) -> None:
+    global _PROCESS_WORKER
+    _PROCESS_WORKER = start_worker(spec, factory)
+
+
+def _process_run(key: EpisodeKey) -> EpisodeRecord:
+    if _PROCESS_WORKER is None:  # pragma: no cover - _process_start is the first task of every process
+        raise RuntimeError("movebench worker process used before it was started")
+    return _PROCESS_WORKER.run(key)
 
 
 # --------------------------------------------------------------------------- Ray
 
 
-def import_ray():
+def import_ray() -> ModuleType:
     """The ``ray`` module, or an ImportError naming the extra that installs it."""
     try:
         import ray
@@ -193,6 +396,10 @@ def check_ray_address(address: str | None) -> str | None:
     return address
 
 
+def _session_address(address: str | None) -> str | None:
+    return address or os.environ.get("RAY_ADDRESS") or None
+
+
 @contextmanager
 def ray_session(address: str | None = None, num_cpus: int = 1) -> Iterator[bool]:
     """Connect to Ray for the ``with`` block; yield whether this call connected.
@@ -207,7 +414,7 @@ def ray_session(address: str | None = None, num_cpus: int = 1) -> Iterator[bool]
     if ray.is_initialized():
         yield False
         return
-    address = address or os.environ.get("RAY_ADDRESS") or None
+    address = _session_address(address)
     if address is None:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False)
     else:
@@ -219,13 +426,12 @@ def ray_session(address: str | None = None, num_cpus: int = 1) -> Iterator[bool]
 
 
 class EpisodeActor:
-    """One Ray worker: an :class:`~movebench.runner.EpisodeWorker` (made a Ray actor class
-    by :meth:`RayExecutor.run`, ``num_cpus=1``)."""
+    """One Ray worker: a started :class:`~movebench.runner.EpisodeWorker`
+    (:func:`start_worker`; made a Ray actor class by :meth:`RayExecutor.run`,
+    ``num_cpus=1``)."""
 
     def __init__(self, spec: EvalSpec) -> None:
-        from movebench.runner import make_worker
-
-        self.worker = make_worker(spec)
+        self.worker = start_worker(spec)
 
     def fingerprint(self) -> dict[str, Any]:
         import ray
@@ -243,14 +449,17 @@ class RayExecutor(Executor):
     Attributes
     ----------
     workers : int
-        Actors (``num_cpus=1`` each); the cluster must have that many CPUs.
+        Actors (``num_cpus=1`` each); the cluster must have that many CPUs in total
+        (``ray.cluster_resources()``: on a shared cluster actors wait for free CPUs;
+        on an autoscaling one only the nodes up now count).
     address : str or None
         ``None``: start a local instance with ``workers`` CPUs (shut down at the end),
         or inside a Ray job connect to ``$RAY_ADDRESS``; ``"auto"``,
         ``"ray://HOST:PORT"`` or ``"HOST:PORT"``: connect to a running cluster (left
         running). A process already connected to Ray uses that connection.
     max_episode_retries : int
-        How often an episode whose actor was lost is run again on another actor.
+        How often an episode whose actor was lost runs again on another actor before
+        it is recorded as failed.
     """
 
     workers: int = 1
@@ -261,19 +470,23 @@ class RayExecutor(Executor):
         _check_workers(self.workers)
         check_ray_address(self.address)
         import_ray()  # a missing extra is reported before the run opens its files
-        if isinstance(self.max_episode_retries, bool) or not isinstance(self.max_episode_retries, int) \
-                or self.max_episode_retries < 0:
-            raise ValueError(f"max_episode_retries: expected an int >= 0, got {self.max_episode_retries!r}")
+        _check_retries(self.max_episode_retries)
 
-    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey]) -> Iterator[EpisodeRecord]:
+    def run(self, spec: EvalSpec, keys: Sequence[EpisodeKey], *, policy: Any = None) -> Iterator[EpisodeRecord]:
         from movebench.runner import make_policy, worker_fingerprint
 
         ray = import_ray()
         if not keys:
             return
-        expected = worker_fingerprint(spec.policy, make_policy(spec.policy))
+        expected = worker_fingerprint(spec.policy, make_policy(spec.policy) if policy is None else policy)
         n = min(self.workers, len(keys))
+        started_local = ray.is_initialized() is False and _session_address(self.address) is None
         with ray_session(self.address, num_cpus=self.workers):
+            diff = code_version()["git_diff_sha256"]
+            if diff is not None and not started_local:
+                log.warning("this checkout has uncommitted changes (git diff sha256 %s...), which are not compared "
+                            "with the Ray workers': workers on other nodes may run the committed code while the "
+                            "results header records the edited one", diff[:12])
             cpus = ray.cluster_resources().get("CPU", 0)
             if cpus < n:  # an actor without a CPU would wait forever, and its episode with it
                 raise ValueError(f"workers: {n} Ray actors need {n} CPUs (num_cpus=1 each); the Ray cluster has "
@@ -281,58 +494,86 @@ class RayExecutor(Executor):
             actor_cls = ray.remote(num_cpus=1, max_restarts=0)(EpisodeActor)
             actors = [actor_cls.remote(spec) for _ in range(n)]
             try:
-                try:
-                    prints = ray.get([a.fingerprint.remote() for a in actors])
-                except ray.exceptions.RayActorError as exc:
-                    raise ExecutorError(f"a Ray worker failed to start (is ppc-opt installed on every node, and "
-                                        f"the policy's checkpoint at the same path?): {exc}") from exc
-                for p in prints:
-                    _check_fingerprint(expected, p)
-                yield from dispatch(actors, keys, max_episode_retries=self.max_episode_retries)
+                started = start_actors(actors, expected)
+                yield from dispatch(started, keys, max_episode_retries=self.max_episode_retries)
             finally:
                 for a in actors:
                     ray.kill(a)
 
 
+def start_actors(actors: Sequence[Any], expected: dict[str, Any]) -> list[Any]:
+    """The actors of ``actors`` that started, each checked against the driver's fingerprint.
+
+    An actor whose construction (or ``fingerprint()``) raised is killed and left out,
+    with an error logged (one bad node does not stop a cluster run).
+
+    Raises
+    ------
+    ExecutorError
+        No actor started.
+    WorkerMismatchError
+        A started actor's software stack or checkpoint differs from ``expected``.
+    """
+    import ray
+    from ray.exceptions import RayActorError, RayTaskError
+
+    refs = [a.fingerprint.remote() for a in actors]
+    started, last = [], None
+    for actor, ref in zip(actors, refs):
+        try:
+            fp = ray.get(ref)
+        except (RayActorError, RayTaskError) as exc:
+            ray.kill(actor)
+            last = exc
+            log.error("a Ray worker failed to start and is left out (is ppc-opt installed on its node, and the "
+                      "policy's checkpoint at the same path?): %s", _describe(exc))
+            continue
+        _check_fingerprint(expected, fp)
+        started.append(actor)
+    if not started:
+        raise ExecutorError(f"no Ray worker started (is ppc-opt installed on every node, and the policy's "
+                            f"checkpoint at the same path?): {_describe(last)}") from last
+    return started
+
+
 def _check_fingerprint(driver: dict[str, Any], worker: dict[str, Any]) -> None:
-    diff = {k: (driver[k], worker[k]) for k in ("package", "policy") if driver[k] != worker[k]}
-    if driver["git_commit"] and worker["git_commit"] and driver["git_commit"] != worker["git_commit"]:
+    diff = {k: (driver[k], worker.get(k)) for k in driver
+            if k not in ("git_commit", "node") and driver[k] != worker.get(k)}
+    if driver.get("git_commit") and worker.get("git_commit") and driver["git_commit"] != worker["git_commit"]:
         diff["git_commit"] = (driver["git_commit"], worker["git_commit"])
     if diff:
-        raise WorkerMismatchError(f"the Ray worker on node {worker['node']} runs other code or another checkpoint "
-                                  f"than this driver (driver's, worker's): {diff}; install the same ppc-opt and "
-                                  f"checkpoints on every node", diff)
+        raise WorkerMismatchError(f"the Ray worker on node {worker.get('node')} runs another software stack or "
+                                  f"checkpoint than this driver (driver's, worker's): {diff}; install the same "
+                                  f"ppc-opt, dependencies and checkpoints on every node", diff)
 
 
 def dispatch(actors: Sequence[Any], keys: Sequence[EpisodeKey], *,
              max_episode_retries: int = 1) -> Iterator[Any]:
     """Run ``actor.run.remote(key)`` for every key on ``actors``; yield results as they finish.
 
-    At most one call per actor is in flight, so an actor's loss costs one episode, which
-    goes back to the front of the queue for the remaining actors. (``ray.util.ActorPool``
-    does the same bounded dispatch but raises on a lost actor without telling which
-    key it held, so the key could not be retried.)
+    At most one call per actor is in flight, so an actor's loss costs one episode
+    (:class:`EpisodeQueue`). An actor is lost when it dies (``RayActorError``) or its
+    ``run`` raises (``RayTaskError``: an exception outside the episode, whose state is
+    not trusted); it is killed and not replaced. An episode in flight on
+    ``max_episode_retries + 1`` lost actors is yielded as a failed record.
+    (``ray.util.ActorPool`` does the same bounded dispatch but raises on a lost actor
+    without telling which key it held, so the key could not be retried.)
 
     Raises
     ------
     WorkersLostError
         No actor is left (the results yielded before stay valid).
-    EpisodeKillsWorkersError
-        One episode was in flight on ``max_episode_retries + 1`` actors that were all
-        lost.
     """
     import ray
-    from ray.exceptions import RayActorError
+    from ray.exceptions import RayActorError, RayTaskError
 
-    queue: deque[EpisodeKey] = deque(keys)
+    queue = EpisodeQueue(keys, max_episode_retries=max_episode_retries, workers_name="Ray workers")
     idle = list(actors)
     running: dict[Any, tuple[Any, EpisodeKey]] = {}
-    losses: Counter[EpisodeKey] = Counter()
-    finished = 0
 
     def submit() -> None:
         while idle and queue:
-            actor, key = idle.pop(), queue.popleft()
+            actor, key = idle.pop(), queue.pop()
             running[actor.run.remote(key)] = (actor, key)
 
     submit()
@@ -341,24 +582,16 @@ def dispatch(actors: Sequence[Any], keys: Sequence[EpisodeKey], *,
         actor, key = running.pop(ref)
         try:
             result = ray.get(ref)
-        except RayActorError as exc:
+        except (RayActorError, RayTaskError) as exc:
             ray.kill(actor)  # an unreachable actor may still be running: make the loss final
-            losses[key] += 1
-            if losses[key] > max_episode_retries:
-                raise EpisodeKillsWorkersError(
-                    f"episode {key} was running on {losses[key]} Ray workers when each was lost: a crash inside "
-                    f"the episode, not a lost node? Last error: {exc}", key) from exc
-            queue.appendleft(key)
             alive = len(idle) + len(running)
-            if alive == 0:
-                raise WorkersLostError(
-                    f"every Ray worker was lost ({finished} episodes finished and saved, {len(queue)} not run); "
-                    f"re-run the same command to resume them. Last error: {exc}", finished, list(queue)) from exc
-            log.warning("a Ray worker was lost while running %s (%s); retrying it on the %d remaining workers",
-                        key, type(exc).__name__, alive)
+            failed = queue.lost(key, exc, alive)
+            if failed is not None:
+                yield failed
+            queue.check_workers_left(alive, exc)
         else:
             idle.append(actor)
-            finished += 1
+            queue.done()
             yield result
         submit()
 

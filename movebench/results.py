@@ -239,6 +239,43 @@ class EpisodeRecord:
                    wrapper=dict(d.get("wrapper") or {}), extra=dict(d.get("extra") or {}))
 
 
+#: Record fields that are wall-clock measurements: they differ between any two runs of
+#: the same episode, and :func:`record_outcome` drops them wherever they occur.
+#:
+#: * ``env_step_s`` -- the record's wall time of each ``env.step`` (s, one per step);
+#: * ``overhead_s`` -- the wrapper's per-chunk-reset overhead list and each reset's
+#:   own entry (s);
+#: * ``wall_s`` -- a reset's wall time of taking in the chunk, and a PPC trace entry's
+#:   wall time of the whole ``PPC.correct`` call (s);
+#: * ``policy_s`` -- a reset's policy-call compute time (s);
+#: * ``jacobian_s`` -- a PPC reset's Jacobian evaluation time (s);
+#: * ``solve_time_s`` -- a PPC trace entry's solver time (s).
+TIMING_KEYS: frozenset[str] = frozenset({"env_step_s", "overhead_s", "wall_s", "policy_s", "jacobian_s",
+                                         "solve_time_s"})
+
+
+def record_outcome(record: EpisodeRecord) -> dict[str, Any]:
+    """``record`` as JSON data (:meth:`EpisodeRecord.to_json`) without its timings.
+
+    Drops every field named in :data:`TIMING_KEYS`, at any depth (the record, the
+    wrapper diagnostics, each chunk reset and each PPC trace entry); everything else
+    is kept: key, success, steps, policy calls, error, closest TCP-object distance,
+    violations, chunks checked, the wrapper's resets (ticks, padding, velocity,
+    active constraints, ...) and PPC trace (alpha, mode, gates, solver status and
+    iterations, ...) and ``extra`` (object, target speed, trajectories). Two runs of
+    the same episode key -- any worker count, executor, or with rendering -- must
+    give equal outcomes.
+    """
+    def strip(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k not in TIMING_KEYS}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+
+    return strip(record.to_json())
+
+
 def run_config(*, policy: dict[str, Any], wrapper: dict[str, Any], env: dict[str, Any] | None = None,
                extra: dict[str, Any] | None = None, repo_dir: str | os.PathLike | None = None) -> dict[str, Any]:
     """The run configuration recorded in the header (and compared on resume).

@@ -476,15 +476,30 @@ def make_worker(spec: EvalSpec) -> EpisodeWorker:
 def worker_fingerprint(policy_spec: str, policy: Any) -> dict[str, Any]:
     """What must agree between the driver and a worker on another machine.
 
-    ``package`` (installed ``ppc-opt`` version), ``git_commit`` (None outside a
-    checkout) and ``policy`` (:func:`policy_config`, with the checkpoint's SHA-256).
-    The uncommitted-diff hash is left out: editing a file while a run starts would
-    make it differ between processes of one machine.
+    Identical records need an identical software stack: ``package`` (installed
+    ``ppc-opt`` version), ``git_commit`` (None outside a checkout), ``stack`` (versions
+    of the packages that compute an episode: ManiSkill, SAPIEN, NumPy, torch,
+    Pinocchio, DAQP, OSQP), ``python`` (version), ``machine`` (``platform.machine()``:
+    PhysX CPU results are not guaranteed to agree across CPU types) and ``policy``
+    (:func:`policy_config`, with the checkpoint's SHA-256). The uncommitted-diff hash
+    is left out: editing a file while a run starts would make it differ between
+    processes of one machine.
     """
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
     from movebench.results import code_version
+
+    def installed(dist: str) -> str | None:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return None
 
     code = code_version()
     return {"package": code["package"], "git_commit": code["git_commit"],
+            "stack": {d: installed(d) for d in ("mani_skill", "sapien", "numpy", "torch", "pin", "daqp", "osqp")},
+            "python": platform.python_version(), "machine": platform.machine(),
             "policy": json_safe(policy_config(policy_spec, policy))}
 
 
@@ -537,7 +552,7 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1, ex
     # method on every env over the same seeds.
     todo.sort(key=lambda k: (k.seed, k.env, k.wrapper))
     try:
-        _execute(todo, spec, files, executor, progress, on_record)
+        _execute(todo, spec, files, executor, progress, on_record, policy=probe_policy)
     finally:
         for f in files.values():
             f.close()
@@ -549,13 +564,15 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1, ex
 
 
 def _execute(todo: Sequence[EpisodeKey], spec: EvalSpec, files: dict[str, ResultsFile], executor: Executor,
-             progress: bool, on_record: Callable[[EpisodeRecord], None] | None) -> None:
-    """Append every record the executor yields, as it arrives (one writer: this process)."""
+             progress: bool, on_record: Callable[[EpisodeRecord], None] | None, *, policy: Any = None) -> None:
+    """Append every record the executor yields, as it arrives (one writer: this process).
+
+    ``policy``: the driver's loaded policy, handed to the executor (not loaded twice)."""
     if not todo:
         return
     bar = _progress(len(todo), progress)
     # closing(): an exception here (or Ctrl-C) stops the executor's workers at once.
-    with bar, closing(executor.run(spec, todo)) as records:
+    with bar, closing(executor.run(spec, todo, policy=policy)) as records:
         for rec in records:
             files[rec.key.wrapper].append(rec)
             if on_record is not None:

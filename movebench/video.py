@@ -21,12 +21,15 @@ record after the episode, so rendering reads nothing from the wrapper mid-episod
 Rendering does not change the episode: the record of a rendered episode equals the
 runner's record of the same key without rendering, action for action
 (tests/movebench/test_video.py; docs/videos.md), and :func:`compare_with_results`
-checks a re-run against the records of a ``movebench eval`` folder.
+checks a re-run against the configuration and records of a ``movebench eval`` folder.
+The episode-defining flags are :func:`movebench.evaluate.add_episode_args`, the same
+as ``movebench eval``'s.
 
 * :class:`VideoRenderer` -- one render env and eval worker for many seeds of one env
   (the renderer's ~10 s set-up is paid once); :func:`render_video` -- one video.
 * :func:`key_frame_strip` -- still key frames (rows: wrappers, columns: ticks) for
   a README.
+* Captions, panel layout and the (atomic) file writers: :mod:`movebench.video_frames`.
 * Memory: frames are kept until the episode pair is encoded, ``3 S^2 (steps + 1)``
   bytes per panel (88 MB for 200 steps at 384 px).
 """
@@ -36,50 +39,21 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from movebench.results import EpisodeKey, EpisodeRecord, canonical_json
-from movebench.runner import DT_S, ChunkChecker, EpisodeWorker, EvalSpec, policy_name, run_episode
+from movebench.results import (EpisodeKey, EpisodeRecord, ResultsError, canonical_json, read_results,
+                               record_outcome)
+from movebench.runner import (ChunkChecker, EpisodeWorker, EvalSpec, make_env, policy_name, results_config,
+                              results_path, run_episode)
+from movebench.video_frames import (FPS, Panel, band_height, compose, panel_at, side_by_side, write_mp4, write_png,
+                                    write_text)
 
 DEFAULT_SIZE_PX = 384
-FPS = round(1.0 / DT_S)
-"""Video frame rate: one frame per env step, i.e. real time at the 20 Hz control rate."""
-
-#: Record fields that are wall-clock measurements (differ between any two runs).
-TIMING_KEYS = frozenset({"env_step_s", "overhead_s", "jacobian_s", "policy_s", "solve_time_s", "wall_s"})
-
-_WHITE, _GREY, _GREEN, _RED = (235, 235, 235), (160, 160, 160), (90, 220, 110), (240, 90, 80)
-_BAND_RGB = (24, 24, 28)
 
 
 # --------------------------------------------------------------------------- results
-
-
-@dataclass
-class Panel:
-    """One wrapper's rendered episode.
-
-    Attributes
-    ----------
-    wrapper : str
-    record : EpisodeRecord
-        The runner's record of the episode (same as ``movebench eval`` writes).
-    frames : np.ndarray
-        ``(record.steps + 1, size_px, size_px, 3)`` uint8: after the reset, then after
-        every env step.
-    render_s : float
-        Wall time of the ``env.render()`` calls (s).
-    episode_s : float
-        Wall time of the whole episode including rendering (s).
-    """
-
-    wrapper: str
-    record: EpisodeRecord
-    frames: np.ndarray
-    render_s: float
-    episode_s: float
 
 
 @dataclass
@@ -147,24 +121,9 @@ class VideoResult:
             lines.append(f"  {r.key}: {'success' if r.success else 'fail'}, steps {r.steps}, "
                          f"policy calls {r.policy_calls}, min TCP-object {dist}, violating chunks {viol}{err}")
         lines.append(f"  rendering {self.render_fps:.1f} frames/s (env.render only), whole episodes "
-                     f"{self.episode_fps:.1f} frames/s, encoding {self.encode_s:.1f} s, renderer set-up {self.warmup_s:.1f} s")
+                     f"{self.episode_fps:.1f} frames/s, encoding {self.encode_s:.1f} s, "
+                     f"renderer set-up {self.warmup_s:.1f} s")
         return "\n".join(lines)
-
-
-def outcome(record: EpisodeRecord) -> dict[str, Any]:
-    """``record`` as JSON data without its wall-clock timings (:data:`TIMING_KEYS`).
-
-    Two runs of the same episode key must give equal outcomes (success, steps, policy
-    calls, violations, trajectories, the wrapper's chunk resets and PPC trace).
-    """
-    def strip(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if k not in TIMING_KEYS}
-        if isinstance(x, list):
-            return [strip(v) for v in x]
-        return x
-
-    return strip(record.to_json())
 
 
 # --------------------------------------------------------------------------- rendering
@@ -178,11 +137,11 @@ def _check_size(size_px: Any) -> int:
 
 
 def make_render_env(env_id: str, *, size_px: int = DEFAULT_SIZE_PX, max_steps: int = 200):
-    """The runner's env (``state_dict`` observations, CPU backend) with an RGB render camera.
+    """The evaluation env (:func:`movebench.runner.make_env`) with an RGB render camera.
 
-    Same construction as the evaluation workers (:class:`movebench.runner.EpisodeWorker`) plus
-    ``render_mode="rgb_array"`` and the human render camera resized to ``size_px``;
-    neither changes the simulation (the camera exists in every MoveBench env).
+    :func:`~movebench.runner.make_env` plus ``render_mode="rgb_array"`` and the human
+    render camera resized to ``size_px``; neither changes the simulation (the camera
+    exists in every MoveBench env; tests/movebench/test_video.py).
     """
     import gymnasium as gym
 
@@ -191,8 +150,8 @@ def make_render_env(env_id: str, *, size_px: int = DEFAULT_SIZE_PX, max_steps: i
     size_px = _check_size(size_px)
     if env_id not in gym.registry:
         raise ValueError(f"env_id: {env_id!r} is not registered; MoveBench ids: {list(movebench.ENV_IDS)}")
-    return gym.make(env_id, obs_mode="state_dict", render_backend="cpu", max_episode_steps=max_steps,
-                    render_mode="rgb_array", human_render_camera_configs={"width": size_px, "height": size_px})
+    return make_env(env_id, max_steps=max_steps, render_mode="rgb_array",
+                    human_render_camera_configs={"width": size_px, "height": size_px})
 
 
 def render_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, *,
@@ -228,112 +187,7 @@ def render_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecke
     return Panel(key.wrapper, rec, np.stack(frames), render_s, episode_s)
 
 
-# --------------------------------------------------------------------------- captions
-
-
-def _font(size: int):
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # pragma: no cover - Pillow < 10.1 or no FreeType: fixed bitmap font
-        return ImageFont.load_default()
-
-
-Segment = tuple[str, tuple[int, int, int]]
-"""A run of caption text and its colour (RGB)."""
-
-
-def caption(record: EpisodeRecord, tick: int, max_steps: int) -> list[list[Segment]]:
-    """Caption of a panel at video frame ``tick`` (the state after ``tick`` steps): lines of segments.
-
-    Line 1: wrapper, tick and the outcome so far (``success`` once the episode ended
-    with it, ``failed`` once it ended without, else ``running``). Line 2, PPC only:
-    alpha, the mode and the path channel's share ``|A*|`` (mm/step) of the chunk being
-    executed -- the latest chunk reset at a tick ``< tick``.
-    """
-    t = min(tick, record.steps)
-    if tick >= record.steps and record.success:
-        status = (f"success at t = {record.steps}", _GREEN)
-    elif tick >= record.steps:
-        status = ("error" if record.error else "failed", _RED)
-    else:
-        status = ("running", _GREY)
-    lines = [[(f"{record.key.wrapper}   t = {t}/{max_steps} ({t * DT_S:.1f} s)   ", _WHITE), status]]
-    trace = record.wrapper.get("ppc_trace")
-    if trace is not None:
-        resets = record.wrapper.get("resets", [])
-        done = [i for i, r in enumerate(resets) if r.get("ready_tick", 0) < t]
-        if not done:
-            lines.append([("alpha -   (no chunk yet)", _GREY)])
-        else:
-            tr = trace[done[-1]]
-            text = f"alpha {tr['alpha']:.2f} ({tr.get('mode', '?')})"
-            if tr.get("residual_norm") is not None and tr.get("mode") != "identity":
-                text += f"   path {1000 * tr['residual_norm']:.1f} mm/step"
-            if tr.get("gate_reason"):
-                text += f"   {tr['gate_reason']} gate"
-            lines.append([(text, _WHITE)])
-    return lines
-
-
-def _font_size(size_px: int) -> int:
-    return max(9, size_px // 24)
-
-
-def band_height(size_px: int) -> int:
-    """Caption band height (px, even) under a ``size_px`` panel: room for two text lines."""
-    fs = _font_size(size_px)
-    return 2 * ((int(2.7 * fs) + 8) // 2)
-
-
-def panel_image(frame: np.ndarray, lines: Sequence[Sequence[Segment]]) -> np.ndarray:
-    """``frame (S, S, 3)`` above a caption band with ``lines``: ``(S + band_height(S), S, 3)`` uint8."""
-    from PIL import Image, ImageDraw
-
-    s = frame.shape[1]
-    band = Image.new("RGB", (s, band_height(s)), _BAND_RGB)
-    draw = ImageDraw.Draw(band)
-    fs = _font_size(s)
-    font = _font(fs)
-    for i, line in enumerate(lines):
-        x, y = float(max(3, s // 64)), 4 + i * int(1.3 * fs)
-        for text, rgb in line:
-            draw.text((x, y), text, fill=rgb, font=font)
-            x += draw.textlength(text, font=font)
-    return np.concatenate([frame, np.asarray(band)], axis=0)
-
-
-def compose(panels: Sequence[Panel], tick: int, max_steps: int) -> np.ndarray:
-    """Video frame ``tick``: the panels side by side, each holding its last frame once ended."""
-    imgs = []
-    for i, p in enumerate(panels):
-        img = panel_image(p.frames[min(tick, p.frames.shape[0] - 1)], caption(p.record, tick, max_steps))
-        if i:  # a 2 px dark seam between panels (inside the panel: the width stays n * S)
-            img[:, :2] = _BAND_RGB
-        imgs.append(img)
-    return np.concatenate(imgs, axis=1)
-
-
-# --------------------------------------------------------------------------- writing
-
-
-def write_mp4(frames: Any, path: str | Path, *, fps: int = FPS, quality: float = 6.0) -> Path:
-    """Write RGB frames ``(H, W, 3)`` uint8 (any iterable) as H.264 (yuv420p) MP4.
-
-    ``quality`` 1..10 is imageio-ffmpeg's scale (6 -> x264 CRF 20). H and W must be
-    even (yuv420p); frames are never rescaled.
-    """
-    import imageio.v2 as imageio
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with imageio.get_writer(p, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=quality,
-                            pixelformat="yuv420p", macro_block_size=2,
-                            ffmpeg_params=["-movflags", "+faststart"]) as w:
-        for f in frames:
-            w.append_data(f)
-    return p
+# --------------------------------------------------------------------------- videos
 
 
 def video_name(env_id: str, seed: int, wrappers: Sequence[str]) -> str:
@@ -359,14 +213,16 @@ class VideoRenderer:
 
     The renderer's set-up (~10-15 s on this machine's CPU backend, measured) is paid
     by the first frame rendered while no render env is alive in the process; keeping
-    one env for many seeds pays it once. Use as a context manager or call
-    :meth:`close`.
+    one env for many seeds pays it once. The render env is the worker's env of
+    ``env_id``, so :meth:`close` (:meth:`EpisodeWorker.close`) closes it. Use as a
+    context manager or call :meth:`close`.
 
     Parameters
     ----------
     spec : EvalSpec
-        Policy, wrappers (one panel each, in order), latency, velocity source and
-        ``max_steps``, exactly as for ``movebench eval`` (``spec.envs`` is not used).
+        Policy, wrappers (one panel each, in order), latency, velocity source, PPC
+        overrides, ``max_steps`` and ``keep_trajectory``, exactly as for ``movebench
+        eval`` (``spec.envs``, ``trials`` and ``seed_offset`` are not used).
     env_id : str
         A MoveBench env id.
     size_px : int
@@ -378,17 +234,30 @@ class VideoRenderer:
         if not spec.wrappers:
             raise ValueError("spec.wrappers: expected at least one wrapper (one panel each)")
         self.spec, self.env_id = spec, env_id
-        self.env = make_render_env(env_id, size_px=self.size_px, max_steps=spec.max_steps)
+        env = make_render_env(env_id, size_px=self.size_px, max_steps=spec.max_steps)  # a bad id fails first
         try:
             self.worker = EpisodeWorker(spec)  # the eval workers' policy, Pinocchio checker and wrappers
+        except BaseException:
+            env.close()
+            raise
+        self.worker.envs[env_id] = env  # the worker's env of env_id: worker.close() closes it
+        try:
             t0 = time.perf_counter()  # set-up outside the episodes, so frames/s measure frames
-            self.env.reset(seed=0, options={"reconfigure": True})
-            self.env.render()
+            env.reset(seed=0, options={"reconfigure": True})
+            env.render()
             self.setup_s = time.perf_counter() - t0
         except BaseException:
-            self.env.close()
+            self.close()
             raise
         self._setup_unreported = True
+
+    @property
+    def env(self) -> Any:
+        """The render env (:func:`make_render_env`)."""
+        env = self.worker.envs.get(self.env_id)
+        if env is None:  # worker.env() would make a plain env without a render camera
+            raise RuntimeError(f"VideoRenderer of {self.env_id} is closed")
+        return env
 
     def __enter__(self) -> "VideoRenderer":
         return self
@@ -397,19 +266,49 @@ class VideoRenderer:
         self.close()
 
     def close(self) -> None:
-        self.env.close()
+        """Close the render env (and any other env of the worker)."""
+        self.worker.close()
+
+    def results_config(self, wrapper: str) -> dict[str, Any]:
+        """The configuration a ``movebench eval`` results file of ``wrapper`` records for
+        this renderer's spec (:func:`movebench.runner.results_config`)."""
+        self._check_wrapper(wrapper)
+        return results_config(self.spec, self.worker.wrapper(wrapper), self.worker.policy)
+
+    def _check_wrapper(self, wrapper: str) -> None:
+        if wrapper not in self.spec.wrappers:
+            raise ValueError(f"wrapper: expected one of spec.wrappers {self.spec.wrappers}, got {wrapper!r}")
 
     def episode(self, wrapper: str, seed: int) -> Panel:
         """Seed ``seed`` under ``wrapper`` (a name of ``spec.wrappers``), rendered."""
         _check_seed(seed)
-        if wrapper not in self.spec.wrappers:
-            raise ValueError(f"wrapper: expected one of spec.wrappers {self.spec.wrappers}, got {wrapper!r}")
+        self._check_wrapper(wrapper)
         key = EpisodeKey(self.env_id, policy_name(self.spec.policy), wrapper, int(seed))
         return render_episode(self.env, self.worker.wrapper(wrapper), key, self.worker.checker,
                               max_steps=self.spec.max_steps, keep_trajectory=self.spec.keep_trajectory)
 
     def render(self, seed: int, out: str | Path, *, fps: int = FPS, write_records: bool = True) -> VideoResult:
-        """Render ``seed`` under every wrapper into one MP4 (see :func:`render_video`)."""
+        """Render episode ``(env_id, seed)`` under every wrapper of the spec into one MP4.
+
+        Parameters
+        ----------
+        seed : int
+            The episode seed.
+        out : path
+            A folder (the file is named by :func:`video_name`) or a path ending in ``.mp4``.
+        fps : int
+            Video frame rate (default: the 20 Hz control rate, i.e. real time).
+        write_records : bool
+            Also write the panels' episode records (``<video>.records.jsonl``, one JSON
+            object per line, the results-file record format) beside the video.
+
+        Each file is written atomically: a failure leaves no partial file, and an
+        earlier file of the same name unchanged.
+
+        Returns
+        -------
+        VideoResult
+        """
         _check_seed(seed)
         _check_fps(fps)
         out = Path(out)
@@ -421,8 +320,8 @@ class VideoRenderer:
         encode_s = time.perf_counter() - t0
         rec_path = None
         if write_records:
-            rec_path = path.with_suffix(".records.jsonl")
-            rec_path.write_text("".join(canonical_json(p.record.to_json()) + "\n" for p in panels))
+            rec_path = write_text("".join(canonical_json(p.record.to_json()) + "\n" for p in panels),
+                                  path.with_suffix(".records.jsonl"))
         setup_s, self._setup_unreported = (self.setup_s if self._setup_unreported else 0.0), False
         s = self.size_px
         return VideoResult(path, self.env_id, int(seed), panels, n_frames, len(panels) * s, s + band_height(s),
@@ -433,28 +332,10 @@ def render_video(spec: EvalSpec, env_id: str, seed: int, out: str | Path, *,
                  size_px: int = DEFAULT_SIZE_PX, fps: int = FPS, write_records: bool = True) -> VideoResult:
     """Render episode ``(env_id, seed)`` under every wrapper of ``spec`` into one MP4.
 
-    Parameters
-    ----------
-    spec : EvalSpec
-        Policy, wrappers (one panel each, in order), latency, velocity source and
-        ``max_steps``, exactly as for ``movebench eval`` (``spec.envs`` is not used).
-    env_id : str
-        A MoveBench env id.
-    seed : int
-        The episode seed.
-    out : path
-        A folder (the file is named by :func:`video_name`) or a path ending in ``.mp4``.
-    size_px : int
-        Panel side (px, even, >= 32).
-    fps : int
-        Video frame rate (default: the 20 Hz control rate, i.e. real time).
-    write_records : bool
-        Also write the panels' episode records (``<video>.records.jsonl``, one JSON
-        object per line, the results-file record format) beside the video.
-
-    Returns
-    -------
-    VideoResult
+    One :class:`VideoRenderer` ``(spec, env_id, size_px=size_px)`` for one
+    :meth:`VideoRenderer.render` ``(seed, out, fps=fps, write_records=write_records)``;
+    the parameters are documented there. Bad arguments are refused before any env
+    is made.
     """
     _check_size(size_px)
     _check_seed(seed)
@@ -480,14 +361,8 @@ def key_frame_strip(result: VideoResult, ticks: Sequence[int] | None = None, *, 
     bad = [t for t in ticks if not 0 <= t < result.n_frames]
     if bad:
         raise ValueError(f"ticks: {bad} outside the video's frames 0..{result.n_frames - 1}")
-    max_steps = result.max_steps
-    rows = []
-    for p in result.panels:
-        cells = [panel_image(p.frames[min(t, p.frames.shape[0] - 1)], caption(p.record, t, max_steps)) for t in ticks]
-        for c in cells[1:]:
-            c[:, :2] = _BAND_RGB
-        rows.append(np.concatenate(cells, axis=1))
-    return np.concatenate(rows, axis=0)
+    return np.concatenate([side_by_side([panel_at(p, t, result.max_steps) for t in ticks]) for p in result.panels],
+                          axis=0)
 
 
 def default_key_ticks(result: VideoResult, n: int = 4) -> list[int]:
@@ -503,92 +378,109 @@ def default_key_ticks(result: VideoResult, n: int = 4) -> list[int]:
     return sorted({int(round(x)) for x in np.linspace(0, short, n - 1)} | {last})
 
 
-def write_png(img: np.ndarray, path: str | Path) -> Path:
-    from PIL import Image
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(img).save(p, optimize=True)
-    return p
-
-
 # --------------------------------------------------------------------------- checking
 
 
-def compare_with_results(records: Sequence[EpisodeRecord], results_dir: str | Path, spec: EvalSpec) -> list[str]:
-    """Differences between re-run ``records`` and the same keys in a ``movebench eval`` folder.
+def compare_with_results(records: Sequence[EpisodeRecord], results_dir: str | Path, spec: EvalSpec,
+                         configs: Mapping[str, dict[str, Any]]) -> list[str]:
+    """Differences between re-run ``records`` and a ``movebench eval`` folder: configuration first.
 
-    Compares :func:`outcome` (everything but timings) field by field. Returns one line
-    per differing top-level field, or ``"<key>: not in <file>"``; empty when every
-    record matches. The results file's code version may differ from the running
-    code: a difference then says the code changed the episode.
+    Per wrapper of ``records``, the results file :func:`movebench.runner.results_path`
+    of ``results_dir`` is read once (:func:`movebench.results.read_results`):
+
+    1. its header's ``config`` is compared with ``configs[wrapper]`` (the re-run's,
+       :meth:`VideoRenderer.results_config`), leaf by leaf, except ``code`` (the
+       code version: the video runs the code of today). Each difference is one line
+       ``"<file>: config differs: wrapper.ppc.solver_time_limit_s (results 0.001,
+       video None)"``; the records of a file whose configuration differs are not
+       compared (they are episodes of another experiment).
+    2. each record is compared with the file's record of its key by
+       :func:`movebench.results.record_outcome` (everything but wall-clock timings):
+       one line per differing top-level field, or ``"<key>: not in <file>"``.
+
+    Returns the lines; empty when configuration and records all match. With equal
+    configurations, a record difference says the code changed the episode (the
+    results header's ``code`` names the commit that wrote it).
     """
-    from movebench.runner import results_path
-
-    diffs: list[str] = []
+    by_wrapper: dict[str, list[EpisodeRecord]] = {}
     for rec in records:
-        path = results_path(Path(results_dir), spec, rec.key.wrapper)
-        old = _find_record(path, rec.key)
-        if old is None:
-            diffs.append(f"{rec.key}: not in {path}")
+        by_wrapper.setdefault(rec.key.wrapper, []).append(rec)
+    missing = sorted(set(by_wrapper) - set(configs))
+    if missing:
+        raise ValueError(f"configs: expected the re-run's results configuration of every wrapper, missing {missing}")
+    diffs: list[str] = []
+    for wrapper, recs in by_wrapper.items():
+        path = results_path(Path(results_dir), spec, wrapper)
+        if not path.is_file():
+            diffs.append(f"{path}: no such results file (wrapper {wrapper})")
             continue
-        a, b = outcome(old), outcome(rec)
-        for k in sorted(set(a) | set(b)):
-            if a.get(k) != b.get(k):
-                diffs.append(f"{rec.key}: {k} differs (results file: {_short(a.get(k))}, re-run: {_short(b.get(k))})")
+        try:
+            header, stored = read_results(path)
+        except ResultsError as exc:
+            diffs.append(f"{path}: unreadable results file ({exc})")
+            continue
+        old_cfg = {k: v for k, v in header.get("config", {}).items() if k != "code"}
+        new_cfg = {k: v for k, v in configs[wrapper].items() if k != "code"}
+        config_diffs = json_differences(old_cfg, new_cfg)
+        if config_diffs:
+            diffs.extend(f"{path}: config differs: {where} (results {_value(a)}, video {_value(b)})"
+                         for where, a, b in config_diffs)
+            continue
+        by_key = {r.key: r for r in stored}
+        for rec in recs:
+            old = by_key.get(rec.key)
+            if old is None:
+                diffs.append(f"{rec.key}: not in {path}")
+                continue
+            a, b = record_outcome(old), record_outcome(rec)
+            diffs.extend(f"{rec.key}: {k} differs (results file: {_value(a.get(k))}, re-run: {_value(b.get(k))})"
+                         for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k))
     return diffs
 
 
-def _short(x: Any) -> str:
-    s = json.dumps(x, sort_keys=True)
+_ABSENT = object()
+
+
+def json_differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """Leaves where two JSON values differ: ``(dotted path, value in a, value in b)``.
+
+    A key present on one side only is a difference whose other value is ``"<absent>"``.
+    """
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[tuple[str, Any, Any]] = []
+        for k in sorted(set(a) | set(b), key=str):
+            out.extend(json_differences(a.get(k, _ABSENT), b.get(k, _ABSENT), f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if a is _ABSENT or b is _ABSENT:
+        return [(prefix, "<absent>" if a is _ABSENT else a, "<absent>" if b is _ABSENT else b)]
+    return [] if a == b else [(prefix or "<root>", a, b)]
+
+
+def _value(x: Any) -> str:
+    """A value for a difference line: Python's spelling for scalars, short JSON otherwise."""
+    s = repr(x) if x is None or isinstance(x, (bool, int, float, str)) else json.dumps(x, sort_keys=True)
     return s if len(s) <= 80 else s[:77] + "..."
-
-
-def _find_record(path: Path, key: EpisodeKey) -> EpisodeRecord | None:
-    """The last record of ``key`` in results file ``path`` (lines parsed only when they name the seed)."""
-    if not path.exists():
-        return None
-    needle = f'"seed":{key.seed}'
-    found = None
-    with path.open() as f:
-        next(f, None)  # header
-        for line in f:
-            if needle not in line or f'"env":"{key.env}"' not in line:
-                continue
-            try:
-                d = json.loads(line)
-            except json.JSONDecodeError:  # a killed writer's last line
-                continue
-            if EpisodeKey.from_dict(d["key"]) == key:
-                found = EpisodeRecord.from_json(d)
-    return found
 
 
 # --------------------------------------------------------------------------- command line
 
 
 def add_parser(sub) -> None:
-    """Declare ``movebench video`` (policy, latency and velocity flags as ``movebench eval``)."""
-    from movebench.evaluate import ALL_WRAPPERS
+    """Declare ``movebench video``: the episode flags of ``movebench eval``
+    (:func:`movebench.evaluate.add_episode_args`) plus the video's own."""
+    from movebench.evaluate import ALL_WRAPPERS, add_episode_args
 
     p = sub.add_parser("video", help="render chosen episodes, one panel per wrapper, as MP4")
-    p.add_argument("--policy", default="scripted", help="'scripted', 'bc:PATH' or 'lerobot:PATH'")
-    p.add_argument("--wrappers", default="open_loop,ppc_auto",
-                   help=f"panels, left to right: 'all' or comma-separated from {ALL_WRAPPERS}")
+    add_episode_args(p, wrappers_help=f"panels, left to right: 'all' or comma-separated from {ALL_WRAPPERS}")
     p.add_argument("--env", required=True, help="one environment, e.g. MovingHard or MoveBench-MovingHard-v1")
     p.add_argument("--seed", required=True, help="episode seed, or comma-separated seeds (one video each)")
     p.add_argument("--out", required=True, help="output folder (or a .mp4 path for a single seed)")
     p.add_argument("--size", type=int, default=DEFAULT_SIZE_PX, help="panel side in pixels (even)")
     p.add_argument("--fps", type=int, default=FPS, help=f"video frame rate (default {FPS}: real time)")
-    p.add_argument("--delay", type=int, default=2, help="inference latency in env steps (0 = free)")
-    p.add_argument("--timing", default="shift", choices=("shift", "drop"),
-                   help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
-    p.add_argument("--velocity", default="oracle", help="PPC velocity source, as for eval")
-    p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
     p.add_argument("--strip", type=int, default=0, metavar="N",
                    help="also write N key frames per panel as <video>_strip.png (0: none)")
     p.add_argument("--check", default=None, metavar="RESULTS_DIR",
-                   help="compare the re-run records with this 'movebench eval' folder's records")
+                   help="compare the re-run's configuration and records with this 'movebench eval' folder's")
 
 
 def _parse_seeds(spec: str) -> list[int]:
@@ -604,7 +496,7 @@ def _parse_seeds(spec: str) -> list[int]:
 def run(args) -> int:
     """``movebench video``: one MP4 per seed; print each panel's record summary."""
     from movebench.cli import parse_env_ids
-    from movebench.evaluate import _wrappers
+    from movebench.evaluate import spec_from_args
 
     envs = parse_env_ids(args.env)
     if len(envs) != 1:
@@ -612,15 +504,16 @@ def run(args) -> int:
     seeds = _parse_seeds(args.seed)
     if args.out.endswith(".mp4") and len(seeds) > 1:
         raise SystemExit(f"--out: a .mp4 path takes one seed, got {len(seeds)}; give a folder")
+    if args.check is not None and not Path(args.check).is_dir():
+        raise SystemExit(f"--check: {args.check!r} is not a folder (expected a 'movebench eval' results folder)")
     try:
         size_px = _check_size(args.size)
         _check_fps(args.fps)
         if args.strip < 0:
             raise ValueError(f"strip: expected an int >= 0 (key frames), got {args.strip}")
-        spec = EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(envs), trials=1,
-                        delay_steps=args.delay, timing=args.timing, velocity=args.velocity, max_steps=args.max_steps)
     except ValueError as exc:
         raise SystemExit(f"movebench video: {exc}") from None
+    spec = spec_from_args(args, envs, trials=1)
     status = 0
     with VideoRenderer(spec, envs[0], size_px=size_px) as renderer:
         for seed in seeds:
@@ -630,8 +523,10 @@ def run(args) -> int:
                 strip = write_png(key_frame_strip(res, n=args.strip), res.path.with_name(res.path.stem + "_strip.png"))
                 print(f"  key frames: {strip}")
             if args.check:
-                diffs = compare_with_results(res.records, args.check, spec)
-                print(f"  matches the records in {args.check}" if not diffs else f"  DIFFERS from {args.check}:")
+                configs = {w: renderer.results_config(w) for w in spec.wrappers}
+                diffs = compare_with_results(res.records, args.check, spec, configs)
+                print(f"  matches the configuration and records in {args.check}" if not diffs
+                      else f"  DIFFERS from {args.check}:")
                 for d in diffs:
                     print("    " + d)
                 status = status or int(bool(diffs))

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from movebench.results import EpisodeKey, ResultsConfigMismatch, read_results
+from movebench.results import EpisodeKey, ResultsConfigMismatch, record_outcome
 from movebench.runner import EvalSpec, load_records, parse_velocity, policy_name, run_eval
 
 pytestmark = pytest.mark.sim
@@ -65,9 +65,8 @@ def test_resume_after_a_kill_gives_the_same_records(tmp_path, smoke_run):
     resumed = run_eval(spec, tmp_path, progress=False)
     want = [r for r in full if r.key.wrapper == "open_loop"]
     assert [r.key for r in resumed] == [r.key for r in want]
-    for a, b in zip(resumed, want):
-        assert (a.success, a.steps, a.policy_calls, a.violations) == (b.success, b.steps, b.policy_calls, b.violations)
-        assert a.extra["trajectory"] == b.extra["trajectory"]
+    # every field but the wall-clock timings: trajectories, chunk resets, violations, ...
+    assert [record_outcome(r) for r in resumed] == [record_outcome(r) for r in want]
 
 
 def test_results_are_identical_for_two_workers(tmp_path, smoke_run):
@@ -75,8 +74,10 @@ def test_results_are_identical_for_two_workers(tmp_path, smoke_run):
     spec = EvalSpec(envs=("MoveBench-MovingHard-v1",), trials=2, wrappers=("ppc_auto",))
     two = run_eval(spec, tmp_path, workers=2, progress=False)
     want = [r for r in full if r.key.wrapper == "ppc_auto" and r.key.env == "MoveBench-MovingHard-v1"]
-    assert [(r.key, r.success, r.steps) for r in two] == [(r.key, r.success, r.steps) for r in want]
-    assert [r.extra["trajectory"] for r in two] == [r.extra["trajectory"] for r in want]
+    assert [r.key for r in two] == [r.key for r in want]
+    # Every field but the wall-clock timings (results.TIMING_KEYS): success, steps, violations,
+    # trajectories, every chunk reset and the whole PPC trace.
+    assert [record_outcome(r) for r in two] == [record_outcome(r) for r in want]
 
 
 def test_a_changed_configuration_is_refused(tmp_path):

@@ -14,23 +14,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from movebench.results import EpisodeKey, EpisodeRecord, ResultsFile, read_results
+from movebench.results import TIMING_KEYS, EpisodeKey, EpisodeRecord, ResultsFile, read_results, record_outcome
 from movebench.runner import EvalSpec, EpisodeWorker, build_wrapper, results_path, run_episode
 from movebench.video import (
-    TIMING_KEYS,
-    Panel,
     VideoRenderer,
-    band_height,
-    caption,
     compare_with_results,
-    compose,
     default_key_ticks,
+    json_differences,
     key_frame_strip,
-    outcome,
-    panel_image,
     render_episode,
     render_video,
 )
+from movebench.video_frames import Panel, band_height, caption, compose, panel_image, replacing, write_mp4, write_png
 
 ENV = "MoveBench-MovingHard-v1"
 SEED = 12  # runs/full_scripted: the bare policy fails, PPC auto lifts the object at step 25
@@ -125,7 +120,8 @@ def test_ppc_caption_shows_the_executed_chunks_alpha(video):
 
 def test_records_file_beside_the_video(video):
     lines = video.records_path.read_text().splitlines()
-    assert [outcome(EpisodeRecord.from_json(json.loads(s))) for s in lines] == [outcome(r) for r in video.records]
+    assert [record_outcome(EpisodeRecord.from_json(json.loads(s))) for s in lines] == [
+        record_outcome(r) for r in video.records]
 
 
 def test_key_frame_strip_layout(video):
@@ -159,38 +155,111 @@ def test_rendering_does_not_change_the_episode(spec, renderer, video):
             drawn = _Recording(build_wrapper(w, worker.policy, spec, worker.kin))
             panel = render_episode(render_env, drawn, key, worker.checker, max_steps=MAX_STEPS)
             assert rec_plain.error is None
-            assert outcome(panel.record) == outcome(rec_plain)  # success, steps, trajectories, PPC trace
-            assert outcome(shown.record) == outcome(rec_plain)  # render_video's own record too
+            assert record_outcome(panel.record) == record_outcome(rec_plain)  # steps, trajectories, PPC trace...
+            assert record_outcome(shown.record) == record_outcome(rec_plain)  # render_video's own record too
             np.testing.assert_array_equal(np.array(drawn.actions), np.array(plain.actions))
             assert len(plain.actions) == rec_plain.steps
     finally:
-        for e in worker.envs.values():
-            e.close()
+        worker.close()
 
 
-def test_outcome_drops_exactly_the_timings(video):
-    rec = video.panels[1].record
-    out = outcome(rec)
-    assert "env_step_s" not in out and "overhead_s" not in out["wrapper"]
-    assert all(not (set(r) & TIMING_KEYS) for r in out["wrapper"]["resets"] + out["wrapper"]["ppc_trace"])
-    assert out["steps"] == rec.steps and out["wrapper"]["ppc_trace"][0]["alpha"] == rec.wrapper["ppc_trace"][0]["alpha"]
+def _key_paths(x, prefix=()):
+    """Every key path of a JSON value (list items are one level, index-free)."""
+    if isinstance(x, dict):
+        return {q for k, v in x.items() for q in {prefix + (k,)} | _key_paths(v, prefix + (k,))}
+    if isinstance(x, list):
+        return {q for v in x for q in _key_paths(v, prefix)}
+    return set()
 
 
-def test_compare_with_results_finds_equal_and_changed_records(spec, video, tmp_path):
-    for p in video.panels:
-        f = ResultsFile(results_path(tmp_path, spec, p.wrapper), {"test": p.wrapper})
-        try:
-            f.append(p.record)
-        finally:
-            f.close()
-    assert compare_with_results(video.records, tmp_path, spec) == []
+def test_record_outcome_drops_exactly_the_timings(video):
+    rec = video.panels[1].record  # ppc_auto: resets, PPC trace, trajectories
+    raw, out = _key_paths(rec.to_json()), _key_paths(record_outcome(rec))
+    timing = {p for p in raw if any(k in TIMING_KEYS for k in p)}
+    # every documented timing field occurs in a real PPC record, and only they are dropped
+    assert {k for p in timing for k in p if k in TIMING_KEYS} == TIMING_KEYS
+    assert out == raw - timing
+    kept = record_outcome(rec)
+    assert kept["steps"] == rec.steps and kept["extra"]["trajectory"] == rec.extra["trajectory"]
+    assert [t["alpha"] for t in kept["wrapper"]["ppc_trace"]] == [t["alpha"] for t in rec.wrapper["ppc_trace"]]
+
+
+def _write_results(folder, spec, configs, records):
+    for r in records:
+        with ResultsFile(results_path(folder, spec, r.key.wrapper), configs[r.key.wrapper]) as f:
+            f.append(r)
+
+
+def test_compare_with_results_finds_equal_and_changed_records(spec, renderer, video, tmp_path):
+    configs = {w: renderer.results_config(w) for w in WRAPPERS}
+    _write_results(tmp_path, spec, configs, video.records)
+    assert compare_with_results(video.records, tmp_path, spec, configs) == []
     changed = EpisodeRecord.from_json({**video.records[1].to_json(), "steps": video.records[1].steps + 1})
-    diffs = compare_with_results([video.records[0], changed], tmp_path, spec)
+    diffs = compare_with_results([video.records[0], changed], tmp_path, spec, configs)
     assert len(diffs) == 1 and "steps differs" in diffs[0] and "ppc_auto" in diffs[0]
-    other = EpisodeRecord.from_json({**video.records[0].to_json(), "key": {**video.records[0].key.to_dict(), "seed": 999}})
-    assert compare_with_results([other], tmp_path, spec) == [f"{other.key}: not in "
-                                                            f"{results_path(tmp_path, spec, 'open_loop')}"]
+    other = EpisodeRecord.from_json({**video.records[0].to_json(),
+                                     "key": {**video.records[0].key.to_dict(), "seed": 999}})
+    assert compare_with_results([other], tmp_path, spec, configs) == [f"{other.key}: not in "
+                                                                     f"{results_path(tmp_path, spec, 'open_loop')}"]
     assert read_results(results_path(tmp_path, spec, "ppc_auto"))[1][0].steps == video.records[1].steps
+    with pytest.raises(ValueError, match=r"configs: .*missing \['ppc_auto'\]"):
+        compare_with_results(video.records, tmp_path, spec, {"open_loop": configs["open_loop"]})
+
+
+def test_compare_with_results_checks_the_configuration_first(spec, renderer, video, tmp_path):
+    configs = {w: renderer.results_config(w) for w in WRAPPERS}
+    assert configs["ppc_auto"]["wrapper"]["ppc"]["solver_time_limit_s"] is None  # the evaluation default
+    # Another code version is not a difference of the configuration (the video runs today's code).
+    other_code = {w: {**c, "code": {"package": "0.0", "git_commit": "0" * 40, "git_diff_sha256": None}}
+                  for w, c in configs.items()}
+    _write_results(tmp_path / "same", spec, other_code, video.records)
+    assert compare_with_results(video.records, tmp_path / "same", spec, configs) == []
+    # A run with the deployment time limit: named, with both values; its records are not compared.
+    timed = json.loads(json.dumps(configs["ppc_auto"]))
+    timed["wrapper"]["ppc"]["solver_time_limit_s"] = 0.001
+    changed = EpisodeRecord.from_json({**video.records[1].to_json(), "steps": 1})
+    _write_results(tmp_path / "timed", spec, {**configs, "ppc_auto": timed}, [video.records[0], changed])
+    path = results_path(tmp_path / "timed", spec, "ppc_auto")
+    assert compare_with_results(video.records, tmp_path / "timed", spec, configs) == [
+        f"{path}: config differs: wrapper.ppc.solver_time_limit_s (results 0.001, video None)"]
+    missing = compare_with_results(video.records, tmp_path / "empty", spec, configs)
+    assert missing == [f"{results_path(tmp_path / 'empty', spec, w)}: no such results file (wrapper {w})"
+                       for w in WRAPPERS]
+
+
+def test_json_differences_names_leaves_and_absent_keys():
+    a = {"wrapper": {"delay_steps": 2, "ppc": {"lam": 1.0}}, "env": {"max_steps": 200}}
+    b = {"wrapper": {"delay_steps": 3, "ppc": {"lam": 1.0, "new": True}}, "env": {"max_steps": 200}}
+    assert json_differences(a, b) == [("wrapper.delay_steps", 2, 3), ("wrapper.ppc.new", "<absent>", True)]
+    assert json_differences(a, a) == []
+
+
+# ------------------------------------------------------------------ atomic files
+
+
+def test_a_failed_write_leaves_no_partial_file_and_the_old_one_intact(video, tmp_path):
+    path = tmp_path / "v.mp4"
+    path.write_bytes(b"earlier video")
+
+    def frames():
+        yield compose(video.panels, 0, MAX_STEPS)
+        yield compose(video.panels, 1, MAX_STEPS)
+        raise RuntimeError("composition failed")
+
+    with pytest.raises(RuntimeError, match="composition failed"):
+        write_mp4(frames(), path)
+    assert path.read_bytes() == b"earlier video" and [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
+    with pytest.raises(TypeError):
+        write_png(np.zeros((4, 4, 3, 2)), tmp_path / "s.png")  # not an image
+    with pytest.raises(OSError, match="disk full"):
+        with replacing(tmp_path / "r.records.jsonl") as tmp:
+            tmp.write_text("half a line")
+            raise OSError("disk full")
+    assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
+    # a successful write replaces the earlier file
+    write_mp4([compose(video.panels, t, MAX_STEPS) for t in range(3)], path)
+    assert len(imageio.mimread(path, format="FFMPEG", memtest=False)) == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
 
 
 # ------------------------------------------------------------------ layout property
@@ -235,6 +304,10 @@ def test_bad_env_wrapper_seed_are_refused(spec, tmp_path):
     (["--wrappers", "open_loop,magic"], "--wrappers"),
     (["--size", "0"], "size_px"),
     (["--seed", "three"], "--seed"),
+    (["--ppc", "foo=1"], "movebench video: .*'foo' is not a PPCConfig field"),
+    (["--delay", "-1"], "movebench video: delay_steps"),
+    (["--velocity", "kalman"], "movebench video: velocity"),
+    (["--check", "/nonexistent/results"], "--check: .* is not a folder"),
 ])
 def test_cli_bad_input(tmp_path, argv, message):
     from movebench.cli import main
@@ -244,21 +317,73 @@ def test_cli_bad_input(tmp_path, argv, message):
         base[k] = v
     with pytest.raises(SystemExit, match=message):
         main(["video", *[x for kv in base.items() for x in kv]])
+    assert not list(tmp_path.iterdir())
 
 
-def test_cli_writes_video_records_and_strip(renderer, tmp_path, capsys):
+EPISODE_ARGV = ["--policy", "scripted", "--wrappers", "open_loop,ppc_qp", "--delay", "3", "--timing", "drop",
+                "--velocity", "tracker:sigma_p_m=0.002", "--ppc", "solver_time_limit_s=0.001,lam=2",
+                "--max-steps", "50", "--no-trajectory"]
+
+
+def test_eval_and_video_share_every_episode_flag():
+    """One definition (evaluate.add_episode_args): the same flags give the same EvalSpec."""
+    import argparse
+
+    from movebench.cli import build_parser
+    from movebench.evaluate import add_episode_args, spec_from_args
+
+    episode = argparse.ArgumentParser()
+    add_episode_args(episode)
+    flags = {s for a in episode._actions for s in a.option_strings} - {"-h", "--help"}
+    assert flags == {"--policy", "--wrappers", "--delay", "--timing", "--velocity", "--ppc", "--max-steps",
+                     "--no-trajectory"}
+    parser = build_parser()
+    ev = parser.parse_args(["eval", *EPISODE_ARGV, "--envs", "MovingHard", "--trials", "1", "--out", "x"])
+    vid = parser.parse_args(["video", *EPISODE_ARGV, "--env", "MovingHard", "--seed", "4", "--out", "y"])
+    want = EvalSpec(policy="scripted", wrappers=("open_loop", "ppc_qp"), envs=(ENV,), trials=1, delay_steps=3,
+                    timing="drop", velocity="tracker:sigma_p_m=0.002", ppc="solver_time_limit_s=0.001,lam=2",
+                    max_steps=50, keep_trajectory=False)
+    assert spec_from_args(ev, [ENV], 1) == spec_from_args(vid, [ENV], 1) == want
+    # The defaults are eval's, unchanged (users' scripts depend on them), for both commands.
+    ev0 = parser.parse_args(["eval", "--out", "x"])
+    vid0 = parser.parse_args(["video", "--env", "MovingHard", "--seed", "4", "--out", "y"])
+    for ns in (ev0, vid0):
+        assert (ns.policy, ns.wrappers, ns.delay, ns.timing, ns.velocity, ns.ppc, ns.max_steps, ns.no_trajectory) == (
+            "scripted", "open_loop,ppc_auto", 2, "shift", "oracle", "", 200, False)
+    assert (ev0.envs, ev0.trials, ev0.seed_offset, ev0.workers, ev0.executor, ev0.ray_address, ev0.quiet) == (
+        "all", 100, 0, 1, "process", None, False)
+    assert spec_from_args(ev0, [ENV], 100) == EvalSpec(envs=(ENV,))
+
+
+def test_cli_video_reproduces_an_eval_run_and_checks_its_configuration(renderer, tmp_path, capsys):
+    """eval, then video with the same flags: --check matches; another --delay is a config difference."""
     from movebench.cli import main
 
-    rc = main(["video", "--env", "MovingHard", "--seed", str(SEED), "--wrappers", "open_loop", "--size", "32",
-               "--max-steps", "6", "--out", str(tmp_path), "--strip", "2"])
-    assert rc == 0
+    flags = ["--wrappers", "open_loop", "--max-steps", "6", "--no-trajectory"]
+    results = tmp_path / "eval"
+    assert main(["eval", *flags, "--envs", "MovingHard", "--trials", "1", "--seed-offset", str(SEED),
+                 "--out", str(results), "--quiet"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "video"
+    rc = main(["video", *flags, "--env", "MovingHard", "--seed", str(SEED), "--size", "32", "--out", str(out),
+               "--strip", "2", "--check", str(results)])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    assert f"matches the configuration and records in {results}" in printed
     name = f"MovingHard_seed{SEED}_open_loop"
-    assert len(imageio.mimread(tmp_path / f"{name}.mp4", format="FFMPEG", memtest=False)) == 7
-    strip = imageio.imread(tmp_path / f"{name}_strip.png")
+    assert len(imageio.mimread(out / f"{name}.mp4", format="FFMPEG", memtest=False)) == 7
+    strip = imageio.imread(out / f"{name}_strip.png")
     assert strip.shape == (32 + band_height(32), 2 * 32, 3)
-    assert len((tmp_path / f"{name}.records.jsonl").read_text().splitlines()) == 1
-    out = capsys.readouterr().out
-    assert "open_loop/seed=12: fail, steps 6" in out and "frames/s" in out
+    (line,) = (out / f"{name}.records.jsonl").read_text().splitlines()
+    assert "trajectory" not in json.loads(line)["extra"]  # --no-trajectory reached the video's spec
+    assert sorted(p.name for p in out.iterdir()) == [f"{name}.mp4", f"{name}.records.jsonl", f"{name}_strip.png"]
+    assert "open_loop/seed=12: fail, steps 6" in printed and "frames/s" in printed
+
+    rc = main(["video", *flags, "--delay", "3", "--env", "MovingHard", "--seed", str(SEED), "--size", "32",
+               "--out", str(out), "--check", str(results)])
+    printed = capsys.readouterr().out
+    assert rc == 1
+    assert "config differs: wrapper.delay_steps (results 2, video 3)" in printed
 
 
 def test_a_render_failure_raises_instead_of_becoming_an_episode_failure(spec, renderer):
@@ -280,3 +405,25 @@ def test_a_render_failure_raises_instead_of_becoming_an_episode_failure(spec, re
         render_episode(_Broken(renderer.env), renderer.worker.wrapper("open_loop"), key, renderer.worker.checker,
                        max_steps=MAX_STEPS)
     assert "no render device" in str(info.value.__cause__)
+
+
+def test_close_closes_the_render_env_through_the_worker(spec):
+    r = VideoRenderer(spec, ENV, size_px=32)
+    env = r.env
+    assert r.worker.envs == {ENV: env}  # the render env is the worker's env of ENV
+    r.close()
+    assert r.worker.envs == {}
+    with pytest.raises(RuntimeError, match="closed"):
+        r.env  # noqa: B018  (never a plain env without a render camera)
+
+
+@pytest.mark.parametrize("command, argv", [
+    ("eval", ["--envs", "Static", "--trials", "1"]),
+    ("video", ["--env", "Static", "--seed", "0"]),
+])
+def test_a_bad_episode_flag_names_the_command_and_the_field(tmp_path, command, argv):
+    from movebench.cli import main
+
+    with pytest.raises(SystemExit, match=f"movebench {command}: .*'foo' is not a PPCConfig field"):
+        main([command, *argv, "--ppc", "foo=1", "--out", str(tmp_path / "out")])
+    assert not list(tmp_path.iterdir())
