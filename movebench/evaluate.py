@@ -188,17 +188,17 @@ def add_report_parser(sub) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from movebench.runner import load_records, results_sources
+    from movebench.runner import load_results
 
     try:
-        records = load_records(*args.results)
+        records, sources = load_results(*args.results)
     except ValueError as exc:
         raise SystemExit(f"--{exc}") from exc  # "--results: ..."
     if not records:
         raise SystemExit(f"--results: no episode records in {args.results} (expected *.jsonl files)")
     out = Path(args.out or args.results[0])
     md = write_outputs(records, out, bare_wrapper=args.bare)
-    md += "\n" + sources_markdown(results_sources(*args.results))
+    md += "\n" + sources_markdown(sources)
     (out / "report.md").write_text(md)
     print(md)
     return 0

@@ -588,35 +588,42 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, disable=not enabled, unit="ep", dynamic_ncols=True, desc="movebench eval")
 
 
-def load_records(*out_dirs: str | os.PathLike) -> list[EpisodeRecord]:
-    """All episode records of every results file in ``out_dirs`` (sorted by key).
+def load_results(*out_dirs: str | os.PathLike) -> tuple[list[EpisodeRecord], list[dict[str, Any]]]:
+    """Every episode record of every results file in ``out_dirs`` (sorted by key), and
+    each file's provenance, from one pass over the files.
 
     Several folders combine runs, e.g. new wrappers beside an earlier bare run; an
     episode key found in two files is refused (ValueError naming both), since the
-    report would otherwise count it twice.
+    report would otherwise count it twice. A provenance row holds the file, policy,
+    wrapper, episode count, code version (git commit, uncommitted-diff hash) and the
+    PPC configuration.
     """
     records: list[EpisodeRecord] = []
+    sources: list[dict[str, Any]] = []
     seen: dict[EpisodeKey, Path] = {}
-    for path, _, recs in _results_files(out_dirs):
+    for path, header, recs in _results_files(out_dirs):
         for r in recs:
             if r.key in seen:
                 raise ValueError(f"results: episode {r.key} is in both {seen[r.key]} and {path}; "
                                  "pass folders whose runs do not overlap")
             seen[r.key] = path
         records.extend(recs)
-    return sorted(records, key=lambda r: r.key)
+        cfg = header.get("config", {})
+        wrapper = cfg.get("wrapper", {})
+        sources.append({"file": str(path), "policy": cfg.get("policy", {}).get("spec"),
+                        "wrapper": wrapper.get("name"), "episodes": len(recs), "code": cfg.get("code", {}),
+                        "ppc": wrapper.get("ppc")})
+    return sorted(records, key=lambda r: r.key), sources
+
+
+def load_records(*out_dirs: str | os.PathLike) -> list[EpisodeRecord]:
+    """The records of :func:`load_results`."""
+    return load_results(*out_dirs)[0]
 
 
 def results_sources(*out_dirs: str | os.PathLike) -> list[dict[str, Any]]:
-    """Provenance of each results file in ``out_dirs``: file, policy, wrapper, episodes,
-    code version (git commit, uncommitted-diff hash) and the PPC configuration."""
-    rows = []
-    for path, header, recs in _results_files(out_dirs):
-        cfg = header.get("config", {})
-        wrapper = cfg.get("wrapper", {})
-        rows.append({"file": str(path), "policy": cfg.get("policy", {}).get("spec"), "wrapper": wrapper.get("name"),
-                     "episodes": len(recs), "code": cfg.get("code", {}), "ppc": wrapper.get("ppc")})
-    return rows
+    """The provenance rows of :func:`load_results`."""
+    return load_results(*out_dirs)[1]
 
 
 def _results_files(out_dirs: Sequence[str | os.PathLike]):
