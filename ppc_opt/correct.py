@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from time import perf_counter
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -52,12 +52,16 @@ from ppc_opt.validation import (
     check_lam,
     check_lead,
     check_q,
+    check_solver,
     check_vec3,
     context,
     resolve_constraints,
     vmax_norm,
 )
 from ppc_opt.warp import warp_batch, warp_chunk, warp_xyz
+
+if TYPE_CHECKING:
+    from solvers import Backend
 
 MODES = ("closed", "qp", "auto")
 _EMPTY: tuple[str, ...] = ()
@@ -206,6 +210,7 @@ def correct(
     kexec_cap: int | None = None,
     alpha_filter: Callable[[float], float] | None = None,
     lead_steps: float = 0.0,
+    solver: Backend | None = None,
 ) -> Correction:
     """Correct one action chunk for a moving target (SPEC §1-§5).
 
@@ -241,6 +246,9 @@ def correct(
         Env steps between the observation the chunk was planned from and the start of
         its execution (inference latency, >= 0): the target is led by as much
         (docs/derivation.md). Not defined for ``second_order="paper"``.
+    solver : solvers.Backend, optional
+        The QP backend instance to use (a :class:`~ppc_opt.PPC` passes its own); None:
+        one instance per backend name shared by every call of this function.
 
     Returns
     -------
@@ -287,13 +295,15 @@ def correct(
     if q is not None:
         q = check_q(q)
     names = resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
+    if mode != "closed":
+        solver = backend(cfg.backend) if solver is None else check_solver(solver, cfg)
 
     if nv2 > ctx.vcap2:
         v = v * (ctx.vcap / math.sqrt(nv2))
     if accel is None and nv2 == 0.0:
         if mode == "closed":
             return _identity(chunk, ctx, kexec_cap, dp, v, None, q, t0, names)
-        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam)
+        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solver)
 
     cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter,
                       lead_steps=lead_steps)
@@ -303,7 +313,7 @@ def correct(
                           _clamps_active(cf, ctx, dp), "ok", None, 0, perf_counter() - t0, None, None, q)
 
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    norm = vmax_norm(cfg.backend)
+    norm = vmax_norm(solver)
     if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
         margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
@@ -311,7 +321,7 @@ def correct(
             active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx, dp)
             return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names, active,
                               "ok", None, 0, perf_counter() - t0, None, None, q)
-    return _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
+    return _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
                      alpha_filter is not None, t0, norm, lead_steps)
 
 
@@ -332,18 +342,19 @@ def _closed_is_qp_optimum(cf, ctx: Context, names: tuple[str, ...]) -> bool:
     return True
 
 
-def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam) -> Correction:
+def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solver) -> Correction:
     """Zero target motion in qp/auto: the input rows unchanged when they meet every enabled
     constraint (bit for bit); otherwise the closest chunk that does (the QP with alpha = 1
     and the target at rest: its cost is the deviation from the plan), status from the QP."""
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
-    norm = vmax_norm(ctx.cfg.backend)
+    norm = vmax_norm(solver)
     margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0, vmax_norm=norm)
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
         cf = solve_closed(dp, v, None, ctx.cfg, lam=lam, kexec_cap=kexec_cap)
-        out = _solve_qp(chunk, v, None, dp, tcp, jp, q, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0, norm)
+        out = _solve_qp(solver, chunk, v, None, dp, tcp, jp, q, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0,
+                        norm)
         why = f"input chunk violates {', '.join(bad)}"
         reason = why if out.fallback_reason is None else f"{why}; {out.fallback_reason}"
         return replace(out, fallback_reason=reason)
@@ -357,75 +368,73 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam) -> C
 # The QP path (SPEC §5): solve, check the real chunk, re-solve at fixed alpha, project
 
 
-def _solve_qp(chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
+def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
               lead=0.0):
     T = ctx.T
     xyz = chunk[:T, :3]
-    solver = backend(cfg.backend)
     cones = norm == "2"
     limit = cfg.solver_time_limit_s
     n = cf.n
     iterations = 0
     solver_status = None
     reason = None
-    try:
-        prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
-                             alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
-                             lead_steps=lead)
-        if prob.qp.n == 0:
-            # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
-            # the chunk at alpha_ref is still made to meet the constraints.
-            out = warp_chunk(chunk, prob.alpha_ref, n, np.zeros((n, 3)), T)
-            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+    # No try/except here (issue 8): a solver reports what it legitimately can (not
+    # converged, infeasible, iteration or time limit, numerical trouble) as
+    # ``sol.status`` and those lead to the safe fallback below; a malformed problem
+    # (solvers.InvalidProblemError) or a programming error raises to the caller.
+    prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
+                         alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
+                         lead_steps=lead)
+    if prob.qp.n == 0:
+        # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
+        # the chunk at alpha_ref is still made to meet the constraints.
+        out = warp_chunk(chunk, prob.alpha_ref, n, np.zeros((n, 3)), T)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+        status = "ok"
+        if margins and max(margins.values()) > FEAS_TOL:
+            out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names, norm)
+            status = "projected"
+        deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
+        return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
+                       None, q, ctx)
+    sol = solver.solve(prob.qp, time_limit_s=limit)
+    iterations += sol.iterations
+    solver_status = sol.status
+    if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
+        reason = f"solver {cfg.backend}: {sol.status}"
+    else:
+        alpha, deltas = prob.decode(sol.x)
+        alpha = _clip_alpha(alpha, ctx, names)
+        if prob.alpha_free:
+            n = min(n, k_exec(alpha, T, ctx.K, ctx.H, kexec_cap))
+            deltas = deltas[:n]
+        out = warp_chunk(chunk, alpha, n, deltas, T)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+        worst = max(margins.values()) if margins else -np.inf
+        if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
+            # The rows were linearised around the closed form's alpha; at the
+            # QP's alpha the real chunk differs: re-solve d with alpha fixed (exact).
+            prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha,
+                                 alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
+                                 lead_steps=lead)
+            sol = solver.solve(prob.qp, time_limit_s=limit)
+            iterations += sol.iterations
+            solver_status = sol.status
+            if sol.status != "solved" or sol.x is None:
+                reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
+            else:
+                _, deltas = prob.decode(sol.x)
+                out = warp_chunk(chunk, alpha, n, deltas, T)
+                margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+                worst = max(margins.values()) if margins else -np.inf
+        if reason is None:
             status = "ok"
-            if margins and max(margins.values()) > FEAS_TOL:
-                out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names, norm)
+            if worst > FEAS_TOL:
+                out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
                 status = "projected"
-            deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
-            return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
-                           None, q, ctx)
-        sol = solver.solve(prob.qp, time_limit_s=limit)
-        iterations += sol.iterations
-        solver_status = sol.status
-        if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
-            reason = f"solver {cfg.backend}: {sol.status}"
-        else:
-            alpha, deltas = prob.decode(sol.x)
-            alpha = _clip_alpha(alpha, ctx, names)
-            if prob.alpha_free:
-                n = min(n, k_exec(alpha, T, ctx.K, ctx.H, kexec_cap))
-                deltas = deltas[:n]
-            out = warp_chunk(chunk, alpha, n, deltas, T)
-            margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
-            worst = max(margins.values()) if margins else -np.inf
-            if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
-                # The rows were linearised around the closed form's alpha; at the
-                # QP's alpha the real chunk differs: re-solve d with alpha fixed (exact).
-                prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha,
-                                     alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
-                                     lead_steps=lead)
-                sol = solver.solve(prob.qp, time_limit_s=limit)
-                iterations += sol.iterations
-                solver_status = sol.status
-                if sol.status != "solved" or sol.x is None:
-                    reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
-                else:
-                    _, deltas = prob.decode(sol.x)
-                    out = warp_chunk(chunk, alpha, n, deltas, T)
-                    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
-                    worst = max(margins.values()) if margins else -np.inf
-            if reason is None:
-                status = "ok"
-                if worst > FEAS_TOL:
-                    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
-                    status = "projected"
-                    deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
-                return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
-                               iterations, t0, None, q, ctx)
-    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-        if isinstance(exc, PPCInputError):
-            raise
-        reason = f"solver {cfg.backend} raised {type(exc).__name__}: {exc}"
+                deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
+            return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
+                           iterations, t0, None, q, ctx)
     return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0,
                      norm)
 

@@ -5,11 +5,15 @@ constraint resolution and QP backend lookup. Every error is a
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ppc_opt.config import CONSTRAINT_NAMES, PPCConfig
 from ppc_opt.errors import PPCInputError
+
+if TYPE_CHECKING:  # solvers is imported lazily: closed-form users never load a backend
+    from solvers import Backend
 
 CHUNK_UNITS = "(m/step, rad/step, gripper)"
 _add_reduce = np.add.reduce
@@ -201,44 +205,53 @@ def resolve_constraints(ctx: Context, tcp, jacobian) -> tuple[str, ...]:
 
 
 # ---------------------------------------------------------------------------
-# Solvers (one reusable instance per backend name: persistent workspaces)
+# Solvers. Every PPC object owns its backend instance (its workspaces and warm starts
+# are that object's state, cleared by its reset_episode). The stateless
+# ``ppc_opt.correct`` uses one shared instance per backend name, created on first use.
 
-_SOLVERS: dict[str, object] = {}
+_SOLVERS: dict[str, Backend] = {}
 
 
-def backend(name: str):
+def new_backend(name: str) -> Backend:
+    """A fresh instance of QP backend ``name`` (default options), owned by the caller.
+
+    Raises
+    ------
+    PPCInputError
+        ``config.backend`` names no installed backend.
+    """
+    import solvers
+    from solvers.errors import SolverError
+
+    try:
+        return solvers.backend_class(name)()
+    except SolverError as exc:
+        raise PPCInputError("config.backend", f"an installed QP backend, one of {solvers.installed()}",
+                            f"{name!r} ({exc})") from exc
+
+
+def backend(name: str) -> Backend:
+    """The shared instance of backend ``name`` used by the stateless :func:`ppc_opt.correct`."""
     s = _SOLVERS.get(name)
     if s is None:
-        import solvers
-        from solvers.errors import SolverError
-
-        try:
-            s = solvers.get(name)
-        except SolverError as exc:
-            raise PPCInputError("config.backend", f"an installed QP backend, one of {solvers.installed()}",
-                                f"{name!r} ({exc})") from exc
-        _SOLVERS[name] = s
+        s = _SOLVERS[name] = new_backend(name)
     return s
 
 
-def reset_backend(name: str) -> None:
-    """Cold-start the cached backend ``name`` (:meth:`solvers.base.Backend.reset`); no-op if unused."""
-    s = _SOLVERS.get(name)
-    if s is not None:
-        s.reset()
+def check_solver(solver: object, cfg: PPCConfig) -> Backend:
+    """A caller's backend instance: a :class:`solvers.Backend` named ``config.backend``."""
+    from solvers import Backend as _Backend
+
+    if not isinstance(solver, _Backend) or solver.name != cfg.backend:
+        raise PPCInputError("solver", f"a solvers.Backend instance of config.backend = {cfg.backend!r}",
+                            type(solver).__name__ if not isinstance(solver, _Backend) else repr(solver.name))
+    return solver
 
 
-_NORMS: dict[str, str] = {}
-
-
-def vmax_norm(name: str) -> str:
+def vmax_norm(solver: Backend) -> str:
     """``"2"`` when the backend imposes the exact speed cones (CVXPY), else ``"inf"`` (the box)."""
-    norm = _NORMS.get(name)
-    if norm is None:
-        solver = backend(name)
-        conic = solver.supports_cones
-        norm = _NORMS[name] = "2" if conic and solver.options.get("use_cones", True) else "inf"
-    return norm
+    conic = solver.supports_cones
+    return "2" if conic and solver.options.get("use_cones", True) else "inf"
 
 
 def check_batch_vec(name: str, x: object, B: int, unit: str) -> np.ndarray:

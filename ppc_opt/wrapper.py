@@ -25,7 +25,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, fields, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -34,10 +34,13 @@ from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction
 from ppc_opt.correct import correct as _correct
 from ppc_opt.correct import identity as _identity
-from ppc_opt.validation import reset_backend, validate_config
+from ppc_opt.validation import check_solver, new_backend, validate_config
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch
+
+if TYPE_CHECKING:
+    from solvers import Backend
 
 Mode = Literal["closed", "qp", "auto"]
 _MODES = ("closed", "qp", "auto")
@@ -148,6 +151,11 @@ class PPC:
         All knobs (paper App. D defaults).
     mode : {"closed", "qp", "auto"}
         Correction mode passed to :func:`ppc_opt.correct` (SPEC §1).
+    solver : solvers.Backend, optional
+        The QP backend instance this object owns (its workspaces and warm starts are
+        this object's state). Default: a fresh instance of ``config.backend`` with its
+        default options, created at construction for ``qp`` / ``auto``. Two ``PPC``
+        objects never share one unless the caller passes the same instance to both.
 
     Attributes
     ----------
@@ -155,6 +163,8 @@ class PPC:
         One record per :meth:`correct` call since the last :meth:`reset_episode`.
     latch : ppc_opt.stabilizer.Latch
     alpha_filter : ppc_opt.confidence.AlphaFilter
+    solver : solvers.Backend or None
+        The backend instance (None for ``mode="closed"`` without one given).
 
     Examples
     --------
@@ -167,7 +177,8 @@ class PPC:
     ...         queue = list(out.chunk)                        # execute out.k_exec rows
     """
 
-    def __init__(self, config: PPCConfig | None = None, mode: Mode = "auto") -> None:
+    def __init__(self, config: PPCConfig | None = None, mode: Mode = "auto", *,
+                 solver: Backend | None = None) -> None:
         cfg = PPCConfig() if config is None else config
         if not isinstance(cfg, PPCConfig):
             raise PPCInputError("config", "a PPCConfig", type(cfg).__name__)
@@ -186,6 +197,10 @@ class PPC:
             raise PPCInputError("config.kalman_beta_revert", "a rate in [0, 1]", cfg.kalman_beta_revert)
         self.config = cfg
         self.mode: Mode = mode
+        if solver is not None:
+            self.solver: Backend | None = check_solver(solver, cfg)
+        else:
+            self.solver = None if mode == "closed" else new_backend(cfg.backend)
         self.latch = Latch(cfg.beta_in, cfg.K, cfg.T, sticky=cfg.latch_sticky)
         self.alpha_filter = AlphaFilter(cfg.kalman_q, cfg.kalman_beta_revert)
         self._use_tcp_dp = cfg.dp_source == "tcp"
@@ -198,12 +213,13 @@ class PPC:
     def reset_episode(self) -> None:
         """Clear the latch, the filter, the TCP history and the trace (new episode).
 
-        Also cold-starts the QP backend (its workspaces and warm starts, shared by the
-        process): an episode's corrections then do not depend on the problems solved
-        before it, so an evaluation's results do not depend on which worker process
-        ran which episodes.
+        Also cold-starts this object's QP backend (its workspaces and warm starts): an
+        episode's corrections then do not depend on the problems solved before it, so
+        an evaluation's results do not depend on which worker process ran which
+        episodes. Other ``PPC`` objects' backends are not touched.
         """
-        reset_backend(self.config.backend)
+        if self.solver is not None:
+            self.solver.reset()
         self.latch.reset()
         self.alpha_filter.reset()
         self._tcp_hist.clear()
@@ -317,7 +333,7 @@ class PPC:
                     # qp/auto: the bare chunk, unless it breaks an enabled constraint
                     # (then the closest chunk that does not; SPEC §5 "never unsafe").
                     out = _correct(chunk, np.zeros(3), mode=self.mode, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
-                                   config=cfg)
+                                   config=cfg, solver=self.solver)
                     out = replace(out, bypass_reason=gate_reason)
             else:
                 m = latch.update(vt)
@@ -337,7 +353,7 @@ class PPC:
                 out = _correct(
                     chunk, v, mode=self.mode, accel=accel, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
                     config=cfg, lam=lam_arg, kexec_cap=latch.cap if m else None, alpha_filter=hook,
-                    lead_steps=lead_steps)
+                    lead_steps=lead_steps, solver=self.solver)
                 if not filt.measured:
                     # Gain 1 (the filter output is the measurement itself), or a path of
                     # ``correct`` that did not call the hook (zero target motion): the

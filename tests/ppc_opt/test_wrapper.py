@@ -447,3 +447,56 @@ def test_reset_episode_cold_starts_the_qp_backend():
     assert first[1] == second[1] and any(i > 0 for i in first[1])
     for a, b in zip(first[0], second[0]):
         np.testing.assert_array_equal(a, b)
+
+
+def _qp_inputs(seed: int, count: int = 8) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Chunks heading out of the workspace's +x face at varying speeds: the QP's
+    workspace and vmax rows bind, so warm starts change iteration counts."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        chunk = np.zeros((16, 7))
+        chunk[:, 0] = rng.uniform(0.02, 0.045)
+        chunk[:, 1] = rng.normal(0.0, 0.004)
+        tcp = np.array([0.4 - rng.uniform(0.01, 0.1), rng.uniform(-0.2, 0.2), 0.15])
+        out.append((chunk, rng.normal(0.0, 0.006, 3), tcp))
+    return out
+
+
+def _run(ppc: PPC, inputs) -> list[tuple[bytes, int, str]]:
+    res = []
+    for chunk, v, tcp in inputs:
+        c = ppc.correct(chunk, v, tcp=tcp)
+        res.append((c.chunk.tobytes(), ppc.trace[-1].iterations, c.status))
+    return res
+
+
+@pytest.mark.parametrize("mode", ["qp", "auto"])
+def test_two_ppc_objects_do_not_share_solver_state(mode):
+    """Each PPC owns its backend: interleaving two objects gives each the results it
+    gets alone (chunks bit for bit, iteration counts), and one object's
+    ``reset_episode`` does not cold-start the other's solver."""
+    cfg = dataclasses.replace(CFG, solver_time_limit_s=None)
+    ins_a, ins_b = _qp_inputs(1), _qp_inputs(2)
+    alone_a = PPC(cfg, mode=mode)
+    alone_a.reset_episode()
+    ref_a = _run(alone_a, ins_a)
+    alone_b = PPC(cfg, mode=mode)
+    alone_b.reset_episode()
+    ref_b = _run(alone_b, ins_b)
+    assert sum(it for _, it, _ in ref_a) > 0                 # warm starts have something to change
+
+    a, b = PPC(cfg, mode=mode), PPC(cfg, mode=mode)
+    assert a.solver is not b.solver
+    a.reset_episode()
+    b.reset_episode()
+    got_a, got_b = [], []
+    for i, (xa, xb) in enumerate(zip(ins_a, ins_b)):
+        got_a += _run(a, [xa])
+        if i == 3:
+            b.reset_episode()                                # must leave a's warm state alone
+            got_b = []
+            got_b += _run(b, ins_b[:i])                      # b replays its episode so far
+        got_b += _run(b, [xb])
+    assert got_a == ref_a
+    assert got_b == ref_b
