@@ -160,21 +160,71 @@ def test_q_is_recorded():
     np.testing.assert_array_equal(c.q, q)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_solver_failure_falls_back_safely(backend):
-    """A time limit no solver can meet: the projected closed form, with the reason recorded."""
+#: An iteration limit each backend legitimately reports as ``max_iter`` on a QP whose
+#: vmax and workspace rows bind (one iteration cannot find that active set).
+ITERATION_LIMIT = {"daqp": dict(iter_limit=1), "osqp": dict(max_iter=1)}
+
+
+def _binding_case():
     chunk = policy_chunk(0)
     chunk[:, :3] = [0.03, 0.0, 0.0]
     v = np.array([0.04, 0.03, 0.0])                          # closed form steps 0.07 m > vmax
-    cfg = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
     tcp = np.array([0.3, 0.35, 0.1])
-    c = correct(chunk, v, mode="qp", tcp=tcp, config=cfg)
-    assert c.mode_used == "fallback" and c.status == "fallback"
-    # Backends report an exhausted budget their own way (Clarabel under CVXPY: max_iter).
-    assert c.solver_status in ("time_limit", "max_iter") and c.solver_status in c.fallback_reason
+    return chunk, v, tcp
+
+
+@pytest.mark.parametrize("backend", [b for b in ITERATION_LIMIT if b in BACKENDS])
+def test_a_solver_outcome_that_is_not_solved_falls_back_safely(backend):
+    """SPEC §5: a status the solver legitimately reports (here its iteration limit) gives
+    the closed form projected onto the box constraints, with the status in the reason."""
+    chunk, v, tcp = _binding_case()
+    cfg = PPCConfig(backend=backend, solver_time_limit_s=None)
+    solver = solvers.backend_class(backend)(**ITERATION_LIMIT[backend])
+    c = correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solver)
+    assert (c.mode_used, c.status, c.solver_status) == ("fallback", "fallback", "max_iter")
+    assert c.fallback_reason == f"solver {backend}: max_iter"
     viol = check_constraints(c.chunk[:, :3], tcp, None, cfg, c.enabled_constraints, alpha=c.alpha)
     assert max(viol.values()) <= FEAS_TOL
     assert c.enabled_constraints == ("pace_floor", "chunk_budget", "vmax", "workspace")
+    # The fallback is the closed form's pace and window with the steps projected.
+    closed = correct(chunk, v, mode="closed", tcp=tcp, config=cfg)
+    assert (c.alpha, c.k_exec) == (closed.alpha, closed.k_exec)
+    assert np.abs(c.chunk[:, :3]).max() == pytest.approx(cfg.v_max_mps * cfg.dt_s, rel=1e-12)
+    # The same problem with the default iteration limit is solved: the failure was the limit.
+    ok = correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solvers.backend_class(backend)())
+    assert ok.mode_used == "qp" and ok.status == "ok" and ok.solver_status == "solved"
+
+
+class _BrokenBackend(solvers.Backend):
+    """A backend whose solve raises ``exc``: a malformed problem or a programming error."""
+
+    name = "broken"
+
+    def __init__(self, exc: Exception):
+        super().__init__()
+        self.exc = exc
+
+    def _build(self, problem, previous):
+        return object()
+
+    def _solve(self, ws, problem, warm_start, time_limit_s):
+        raise self.exc
+
+
+@pytest.mark.parametrize("mode", ["qp", "auto"])
+@pytest.mark.parametrize("exc", [solvers.InvalidProblemError("P", "a symmetric (n, n) matrix", "an asymmetric one"),
+                                 ValueError("a bad value inside the backend"),
+                                 TypeError("a programming error inside the backend")],
+                         ids=["InvalidProblemError", "ValueError", "TypeError"])
+def test_a_malformed_problem_or_a_programming_error_raises(mode, exc):
+    """No quiet fallback: what is not a solver's legitimate outcome reaches the caller."""
+    chunk, v, tcp = _binding_case()
+    cfg = PPCConfig(backend="broken")
+    with pytest.raises(type(exc)) as info:
+        correct(chunk, v, mode=mode, tcp=tcp, config=cfg, solver=_BrokenBackend(exc))
+    assert info.value is exc
+    # closed mode never calls the solver
+    assert correct(chunk, v, mode="closed", tcp=tcp, config=cfg).mode_used == "closed"
 
 
 def test_unsatisfiable_constraints_return_the_least_unsafe_chunk():
