@@ -108,6 +108,10 @@ class Correction:
     time_s : float
         Wall time of the call (s).
     fallback_reason : str or None
+    time_limit_exceeded : bool
+        A solve of this call converged but took longer than
+        ``config.solver_time_limit_s``. Its solution is used (it is optimal); the flag
+        lets a caller with a real-time budget see the overrun. Never a fallback.
     bypass_reason : str or None
         Why the chunk was passed through unchanged (``identity`` callers: gates).
     q : array or None
@@ -130,6 +134,7 @@ class Correction:
     fallback_reason: str | None
     bypass_reason: str | None
     q: np.ndarray | None = None
+    time_limit_exceeded: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -400,6 +405,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
     sol = solver.solve(prob.qp, time_limit_s=limit)
     iterations += sol.iterations
     solver_status = sol.status
+    overrun = _overran(sol)
     if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
         reason = f"solver {cfg.backend}: {sol.status}"
     else:
@@ -420,6 +426,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
             sol = solver.solve(prob.qp, time_limit_s=limit)
             iterations += sol.iterations
             solver_status = sol.status
+            overrun = overrun or _overran(sol)
             if sol.status != "solved" or sol.x is None:
                 reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
             else:
@@ -434,9 +441,14 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
                 status = "projected"
                 deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
             return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
-                           iterations, t0, None, q, ctx)
+                           iterations, t0, None, q, ctx, overrun)
     return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0,
-                     norm)
+                     norm, overrun)
+
+
+def _overran(sol) -> bool:
+    """The solve converged past its time limit (kept: ``Correction.time_limit_exceeded``)."""
+    return sol.status == "solved" and bool(getattr(sol, "time_limit_exceeded", False))
 
 
 def _clip_alpha(alpha: float, ctx: Context, names: tuple[str, ...]) -> float:
@@ -455,7 +467,8 @@ def _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm):
     return out, constraint_margins(steps, tcp, jp, cfg, names, vmax_norm=norm)
 
 
-def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0, norm):
+def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0, norm,
+              overrun=False):
     """SPEC §5 safe fallback: the closed form projected onto the box constraints."""
     T = ctx.T
     alpha = min(max(cf.alpha, 1.0), ctx.alpha_max)
@@ -464,11 +477,11 @@ def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iter
     out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
     deltas = out[:, :3] - warp_xyz(chunk[:T, :3], alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "fallback", names, margins, "fallback", solver_status,
-                   iterations, t0, reason, q, ctx)
+                   iterations, t0, reason, q, ctx, overrun)
 
 
 def _finish(out, alpha, n, deltas, v, dp, mode_used, names, margins, status, solver_status, iterations, t0,
-            reason, q, ctx) -> Correction:
+            reason, q, ctx, overrun=False) -> Correction:
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
         status = "unsatisfiable"
@@ -484,7 +497,7 @@ def _finish(out, alpha, n, deltas, v, dp, mode_used, names, margins, status, sol
     t = alpha - 1.0 if pace_on else 0.0
     residual = v - t * dp
     return Correction(out, float(alpha), int(n), deltas, residual, dp, mode_used, names, tuple(active), status,
-                      solver_status, int(iterations), perf_counter() - t0, reason, None, q)
+                      solver_status, int(iterations), perf_counter() - t0, reason, None, q, overrun)
 
 
 # ---------------------------------------------------------------------------

@@ -96,6 +96,9 @@ class ResetTrace:
         Wall time of the whole :meth:`PPC.correct` call (gates, latch, filter, trace).
     bypass_reason, fallback_reason : str or None
         As reported by the correction.
+    time_limit_exceeded : bool
+        A QP solve converged past ``config.solver_time_limit_s`` (its solution was
+        used; ``Correction.time_limit_exceeded``).
     """
 
     index: int
@@ -123,6 +126,7 @@ class ResetTrace:
     wall_s: float
     bypass_reason: str | None
     fallback_reason: str | None
+    time_limit_exceeded: bool
 
 
 TRACE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ResetTrace))
@@ -371,7 +375,7 @@ class PPC:
             math.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]), math.sqrt(float(res @ res)),
             latch.L, latch.C, latch.m, rho, tau, nu, grasp, gate_reason, filt.gain, lam,
             dp_source, out.mode_used, out.status, out.solver_status, out.iterations, out.time_s,
-            time.perf_counter() - t0, out.bypass_reason, out.fallback_reason))
+            time.perf_counter() - t0, out.bypass_reason, out.fallback_reason, out.time_limit_exceeded))
         return out
 
     # ---------------------------------------------------------------- analysis

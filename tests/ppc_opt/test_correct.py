@@ -301,3 +301,23 @@ def test_latency_lead_agrees_between_closed_form_and_qp(mode):
 def test_bad_lead_is_refused(bad):
     with pytest.raises(PPCInputError, match="lead_steps"):
         correct(policy_chunk(1), np.array([0.001, 0.0, 0.0]), lead_steps=bad)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
+    """A time limit no solver can meet: a solve that still converged is the QP optimum,
+    kept and flagged (``time_limit_exceeded``), never a fallback; a solver that stopped
+    at its limit without a solution (status ``time_limit``) gives the safe fallback."""
+    chunk, v, tcp = _binding_case()
+    tight = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
+    free = PPCConfig(backend=backend, solver_time_limit_s=None)
+    c = correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
+    ref = correct(chunk, v, mode="qp", tcp=tcp, config=free, solver=solvers.backend_class(backend)())
+    assert ref.status == "ok" and not ref.time_limit_exceeded
+    if c.solver_status == "solved":
+        assert c.time_limit_exceeded and c.mode_used == "qp" and c.status == "ok"
+        assert c.fallback_reason is None
+        assert c.chunk.tobytes() == ref.chunk.tobytes() and c.alpha == ref.alpha
+    else:
+        assert c.solver_status == "time_limit" and c.mode_used == "fallback"
+        assert not c.time_limit_exceeded and c.fallback_reason == f"solver {backend}: time_limit"
