@@ -59,6 +59,62 @@ def k_exec(alpha: float, T: int, K: int, H_eff: int, cap: int | None = None) -> 
     return max(1, n)
 
 
+def consistent_window(t_of: Callable[[int], float], n0: int, T: int, K: int, H_eff: int,
+                      cap: int | None = None) -> tuple[int, float, bool]:
+    """A window ``n`` and pace ``t = alpha - 1`` with ``n == K_exec(alpha)`` (SPEC §2).
+
+    ``t_of(n)`` is the optimal unclamped pace of window ``n`` (it depends on ``n`` in
+    second order and with a latency lead). Write ``f(n) = K_exec(1 + clamp(t_of(n)))``
+    and ``g(n) = f(n) - n``. Starting at ``n0`` (the first-order window), walk one
+    window at a time in the direction ``g`` points (``g > 0``: the window's optimal
+    alpha is too small for it, try a longer window) until ``g`` is zero or changes
+    sign:
+
+    * ``g(m) = 0``: a fixed point; ``(1 + t_of(m), m)`` is the exact optimum of the
+      cost over window ``m`` and consistent.
+    * ``g`` changes sign between ``m`` and ``m + 1`` (``g(m) > 0 > g(m+1)``): no
+      fixed point there (the iteration ``n -> f(n)`` would cycle between the two).
+      Both windows' optima lie across the boundary ``alpha = T/m`` between them,
+      which is the optimum of window ``m``'s cost over the alphas whose window is
+      ``m`` (a convex quadratic in ``t``, minimised at the end of the interval):
+      return ``(T/m, m)``.
+
+    The walk always ends: ``g >= 0`` at the shortest window and ``g <= 0`` at the
+    longest. For a monotone ``f`` (acceleration without lead) it returns the limit
+    of the fixed-point iteration started at ``n0``. docs/derivation.md has the
+    derivation; usually ``g(n0) = 0`` and this costs one ``t_of`` call.
+
+    Returns
+    -------
+    n : int
+    t_raw : float
+        ``t_of(n)`` for a fixed point, ``T/n - 1`` for a boundary.
+    boundary : bool
+    """
+    t_max = T / K - 1.0
+
+    def f(n: int, t: float) -> int:
+        return k_exec(1.0 + min(max(t, 0.0), t_max), T, K, H_eff, cap)
+
+    t = t_of(n0)
+    fn = f(n0, t)
+    if fn == n0:
+        return n0, t, False
+    step = 1 if fn > n0 else -1
+    n = n0
+    for _ in range(T):
+        m = n + step
+        tm = t_of(m)
+        fm = f(m, tm)
+        if fm == m:
+            return m, tm, False
+        if (fm > m) != (step > 0):
+            nb = min(n, m)
+            return nb, T / nb - 1.0, True
+        n = m
+    raise RuntimeError("consistent_window: the walk left the window range")  # unreachable: see above
+
+
 # ---------------------------------------------------------------------------
 # Path profiles (first-order branch g1)
 
@@ -209,6 +265,10 @@ class ClosedForm(NamedTuple):
     residual : (3,) array
         ``v - t dp``: the part of the target motion the pace channel leaves to the
         path channel (``A*`` of the paper in first order), m/step.
+    boundary : bool
+        The pair ``(alpha, n)`` sits on a window boundary (``alpha = T/n``, see
+        :func:`consistent_window`): no window's own optimum is consistent, and
+        ``alpha_raw`` is that boundary alpha.
     """
 
     alpha: float
@@ -217,6 +277,7 @@ class ClosedForm(NamedTuple):
     t: float
     deltas: np.ndarray
     residual: np.ndarray
+    boundary: bool = False
 
 
 def _pace_coefficients(cfg: PPCConfig, n: int, lam: float, lead: float, accel: bool) -> tuple[float, float]:
@@ -299,23 +360,19 @@ def solve_closed(
     dp_norm2 = float(dp @ dp)
     pace_on = cfg.use_alpha and dp_norm2 > DP_EPS_M * DP_EPS_M
 
+    boundary = False
     if pace_on:
-        # First-order t without lead does not depend on n; with acceleration or a lead
-        # it does (kappa(n), mu(n)), and n = K_exec(alpha): iterate to a consistent
-        # (n, t), shrinking n only, so the loop ends (usually after one pass).
         if cfg.alpha_cos_theta:  # the hot path, inlined: t = dp.v / |dp|^2
             t_raw = float(dp @ v) / dp_norm2
         else:
             t_raw = _t_raw(cfg, dp, v, None, dp_norm2, H, lam)
         n = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
         if a is not None or lead:
-            t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam, lead)
-            for _ in range(T):
-                n_new = k_exec(1.0 + min(max(t_raw, 0.0), t_max), T, K, H, kexec_cap)
-                if n_new >= n:
-                    break
-                n = n_new
-                t_raw = _t_raw(cfg, dp, v, a, dp_norm2, n, lam, lead)
+            # First-order t without lead does not depend on n; with acceleration or a
+            # lead it does (kappa(n), mu(n)) while n = K_exec(alpha): find a consistent
+            # pair by the window walk (docs/derivation.md "Consistent window").
+            n, t_raw, boundary = consistent_window(
+                lambda m: _t_raw(cfg, dp, v, a, dp_norm2, m, lam, lead), n, T, K, H, kexec_cap)
         t = min(max(t_raw, 0.0), t_max)
     else:
         t_raw = t = 0.0
@@ -342,7 +399,8 @@ def solve_closed(
                 deltas += (lead * wc.g0)[:, None] * v
             if a is not None:
                 deltas += (wc.g2 + 2.0 * lead * wc.g1 + lead * lead * wc.g0)[:, None] * (0.5 * a)
-    return ClosedForm(alpha=alpha, alpha_raw=1.0 + t_raw, n=n, t=t, deltas=deltas, residual=residual)
+    return ClosedForm(alpha=alpha, alpha_raw=1.0 + t_raw, n=n, t=t, deltas=deltas, residual=residual,
+                      boundary=boundary)
 
 
 def _paper_deltas(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray | None,
@@ -392,6 +450,39 @@ def _k_exec_vec(alpha: np.ndarray, T: int, K: int, H: int, cap: int | None) -> n
     if cap is not None:
         n = np.minimum(n, cap)
     return np.maximum(n, 1)
+
+
+def _consistent_window_vec(t_of: Callable[[np.ndarray], np.ndarray], n0: np.ndarray, T: int, K: int, H: int,
+                           cap: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`consistent_window` for ``B`` chunks at once: every chunk walks in lock
+    step, a chunk that has found its pair stops moving (at most ``T`` passes, usually
+    one: a handful of (B,) array operations each)."""
+    t_max = T / K - 1.0
+    t = t_of(n0)
+    f = _k_exec_vec(1.0 + np.clip(t, 0.0, t_max), T, K, H, cap)
+    done = f == n0
+    if done.all():
+        return n0, t
+    step = np.where(f > n0, 1, -1)
+    n = n0.copy()
+    n_out = n0.copy()
+    t_out = t.copy()
+    for _ in range(T):
+        m = np.where(done, n, n + step)
+        tm = t_of(m)
+        fm = _k_exec_vec(1.0 + np.clip(tm, 0.0, t_max), T, K, H, cap)
+        fixed = ~done & (fm == m)
+        cross = ~done & ~fixed & ((fm > m) != (step > 0))
+        n_out[fixed] = m[fixed]
+        t_out[fixed] = tm[fixed]
+        nb = np.minimum(n, m)[cross]
+        n_out[cross] = nb
+        t_out[cross] = T / nb - 1.0
+        done |= fixed | cross
+        if done.all():
+            return n_out, t_out
+        n = m
+    raise RuntimeError("consistent_window: the walk left the window range")  # unreachable
 
 
 def solve_closed_batch(
@@ -454,14 +545,7 @@ def solve_closed_batch(
             mu = tab["mu"][n]
             return (1.0 + lead * mu) * t1 + 0.5 * (tab["kappa"][n] + 2.0 * lead + lead * lead * mu) * dpa
 
-        t_raw = t_of(n)
-        for _ in range(T):
-            n_new = _k_exec_vec(1.0 + np.clip(t_raw, 0.0, t_max), T, K, H, kexec_cap)
-            shrink = n_new < n
-            if not shrink.any():
-                break
-            n = np.where(shrink, n_new, n)
-            t_raw = t_of(n)
+        n, t_raw = _consistent_window_vec(t_of, n, T, K, H, kexec_cap)
     else:
         t_raw = t1
     t = np.clip(t_raw, 0.0, t_max)

@@ -373,23 +373,55 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solv
 # The QP path (SPEC §5): solve, check the real chunk, re-solve at fixed alpha, project
 
 
+class _Solves:
+    """One correction's QP solves: runs them and accumulates what the record reports."""
+
+    __slots__ = ("solver", "limit", "backend", "iterations", "status", "overrun")
+
+    def __init__(self, solver: Backend, cfg: PPCConfig):
+        self.solver = solver
+        self.limit = cfg.solver_time_limit_s
+        self.backend = cfg.backend
+        self.iterations = 0
+        self.status: str | None = None
+        self.overrun = False
+
+    def run(self, prob) -> np.ndarray | None:
+        """``x`` of a solved problem, None for any other status the solver reports."""
+        sol = self.solver.solve(prob.qp, time_limit_s=self.limit)
+        self.iterations += sol.iterations
+        self.status = sol.status
+        if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
+            return None
+        # A converged solve that overran its limit is kept (optimal), and flagged.
+        self.overrun = self.overrun or bool(getattr(sol, "time_limit_exceeded", False))
+        return sol.x
+
+
 def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
               lead=0.0):
-    T = ctx.T
+    """SPEC §5 with a consistent window (docs/derivation.md "Consistent window").
+
+    No try/except here (issue 8): a solver reports what it legitimately can (not
+    converged, infeasible, an iteration or time limit, numerical trouble) as its
+    status, and that leads to the safe fallback; a malformed problem
+    (``solvers.InvalidProblemError``) or a programming error raises to the caller.
+    """
+    T, K, H = ctx.T, ctx.K, ctx.H
     xyz = chunk[:T, :3]
     cones = norm == "2"
-    limit = cfg.solver_time_limit_s
+    runs = _Solves(solver, cfg)
+
+    def build(n: int, alpha_ref: float, fixed: bool):
+        return build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha_ref, alpha_fixed=fixed,
+                             tcp=tcp, jacobian_pinv=jp, with_cones=cones, lead_steps=lead)
+
+    def fail(what: str) -> Correction:
+        return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, runs.status, runs.iterations,
+                         f"solver {cfg.backend}{what}: {runs.status}", t0, norm, runs.overrun)
+
     n = cf.n
-    iterations = 0
-    solver_status = None
-    reason = None
-    # No try/except here (issue 8): a solver reports what it legitimately can (not
-    # converged, infeasible, iteration or time limit, numerical trouble) as
-    # ``sol.status`` and those lead to the safe fallback below; a malformed problem
-    # (solvers.InvalidProblemError) or a programming error raises to the caller.
-    prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=cf.alpha,
-                         alpha_fixed=alpha_pinned, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
-                         lead_steps=lead)
+    prob = build(n, cf.alpha, alpha_pinned)
     if prob.qp.n == 0:
         # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
         # the chunk at alpha_ref is still made to meet the constraints.
@@ -402,53 +434,62 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
         deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
         return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
                        None, q, ctx)
-    sol = solver.solve(prob.qp, time_limit_s=limit)
-    iterations += sol.iterations
-    solver_status = sol.status
-    overrun = _overran(sol)
-    if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
-        reason = f"solver {cfg.backend}: {sol.status}"
-    else:
-        alpha, deltas = prob.decode(sol.x)
-        alpha = _clip_alpha(alpha, ctx, names)
-        if prob.alpha_free:
-            n = min(n, k_exec(alpha, T, ctx.K, ctx.H, kexec_cap))
-            deltas = deltas[:n]
+    x = runs.run(prob)
+    if x is None:
+        return fail("")
+    alpha, deltas = prob.decode(x)
+    alpha = _clip_alpha(alpha, ctx, names)
+    if prob.alpha_free:
+        fn = k_exec(alpha, T, K, H, kexec_cap)
+        if fn != n:
+            # The constraints moved alpha out of the window's interval: the closed
+            # form's window walk, one QP per window (closed_form.consistent_window).
+            step = 1 if fn > n else -1
+            for _ in range(T):
+                m = n + step
+                prob_m = build(m, alpha, False)
+                x = runs.run(prob_m)
+                if x is None:
+                    return fail(f" (window {m})")
+                alpha_m, deltas_m = prob_m.decode(x)
+                alpha_m = _clip_alpha(alpha_m, ctx, names)
+                fm = k_exec(alpha_m, T, K, H, kexec_cap)
+                if fm == m:
+                    n, alpha, deltas, prob = m, alpha_m, deltas_m, prob_m
+                    break
+                if (fm > m) != (step > 0):
+                    # Both windows' optima lie across the boundary alpha = T/nb: the
+                    # optimum over window nb's alphas is at that boundary (exact, fixed).
+                    n = min(n, m)
+                    alpha = T / n
+                    prob = build(n, alpha, True)
+                    x = runs.run(prob)
+                    if x is None:
+                        return fail(f" (window {n} at its boundary alpha)")
+                    deltas = prob.decode(x)[1]
+                    break
+                n, alpha = m, alpha_m
+    out = warp_chunk(chunk, alpha, n, deltas, T)
+    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+    worst = max(margins.values()) if margins else -np.inf
+    if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
+        # The rows were linearised around the reference alpha; at the QP's alpha the
+        # real chunk differs: re-solve d with alpha fixed (exact).
+        prob = build(n, alpha, True)
+        x = runs.run(prob)
+        if x is None:
+            return fail(" (re-solve at fixed alpha)")
+        deltas = prob.decode(x)[1]
         out = warp_chunk(chunk, alpha, n, deltas, T)
         margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
         worst = max(margins.values()) if margins else -np.inf
-        if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
-            # The rows were linearised around the closed form's alpha; at the
-            # QP's alpha the real chunk differs: re-solve d with alpha fixed (exact).
-            prob = build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha,
-                                 alpha_fixed=True, tcp=tcp, jacobian_pinv=jp, with_cones=cones,
-                                 lead_steps=lead)
-            sol = solver.solve(prob.qp, time_limit_s=limit)
-            iterations += sol.iterations
-            solver_status = sol.status
-            overrun = overrun or _overran(sol)
-            if sol.status != "solved" or sol.x is None:
-                reason = f"solver {cfg.backend} (re-solve at fixed alpha): {sol.status}"
-            else:
-                _, deltas = prob.decode(sol.x)
-                out = warp_chunk(chunk, alpha, n, deltas, T)
-                margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
-                worst = max(margins.values()) if margins else -np.inf
-        if reason is None:
-            status = "ok"
-            if worst > FEAS_TOL:
-                out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
-                status = "projected"
-                deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
-            return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, solver_status,
-                           iterations, t0, None, q, ctx, overrun)
-    return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0,
-                     norm, overrun)
-
-
-def _overran(sol) -> bool:
-    """The solve converged past its time limit (kept: ``Correction.time_limit_exceeded``)."""
-    return sol.status == "solved" and bool(getattr(sol, "time_limit_exceeded", False))
+    status = "ok"
+    if worst > FEAS_TOL:
+        out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
+        status = "projected"
+        deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
+    return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, runs.status, runs.iterations, t0,
+                   None, q, ctx, runs.overrun)
 
 
 def _clip_alpha(alpha: float, ctx: Context, names: tuple[str, ...]) -> float:

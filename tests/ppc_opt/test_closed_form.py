@@ -245,13 +245,91 @@ def test_ablations():
     np.testing.assert_allclose(off.deltas, base.deltas)
 
 
-def test_window_follows_second_order_alpha():
+def _g(cfg, dp, v, a, n, lam, lead, cap):
+    """K_exec(alpha*(n)) - n: > 0 when window n's own optimal alpha wants a longer window."""
+    t = cf._t_raw(cfg, dp, v, a, float(dp @ dp), n, lam, lead)
+    alpha = 1.0 + min(max(t, 0.0), cfg.T / cfg.K - 1.0)
+    return cf.k_exec(alpha, cfg.T, cfg.K, cfg.H_eff, cap) - n, alpha
+
+
+def assert_consistent_pair(res, cfg, dp, v, a, lam=None, lead=0.0, cap=None):
+    """n == K_exec(alpha) and the pair is a fixed point or a window boundary."""
+    lam = cfg.lam if lam is None else lam
+    assert res.n == cf.k_exec(res.alpha, cfg.T, cfg.K, cfg.H_eff, cap)
+    if float(dp @ dp) <= cf.DP_EPS_M ** 2 or (a is None and not lead):
+        return
+    g, alpha_n = _g(cfg, dp, v, a, res.n, lam, lead, cap)
+    if not res.boundary:
+        assert g == 0 and res.alpha == pytest.approx(alpha_n, rel=1e-12)
+    else:
+        # window n's optimum wants longer, window n+1's shorter: alpha at their boundary
+        assert g > 0 and _g(cfg, dp, v, a, res.n + 1, lam, lead, cap)[0] < 0
+        assert res.alpha == cfg.T / res.n
+
+
+def test_window_and_alpha_are_a_consistent_pair_under_acceleration():
     # Pure acceleration along the plan: first-order alpha is 1 (window 10) but the
     # second-order pace shortens the window; (n, alpha) must be consistent.
     cfg = PPCConfig()
-    res = cf.solve_closed(np.array([0.005, 0, 0]), np.zeros(3), np.array([0.002, 0, 0]), cfg)
+    dp, a = np.array([0.005, 0, 0]), np.array([0.002, 0, 0])
+    res = cf.solve_closed(dp, np.zeros(3), a, cfg)
     assert res.alpha > 2.0
-    assert res.n <= cf.k_exec(res.alpha, cfg.T, cfg.K, cfg.H_eff)
+    assert res.n == cf.k_exec(res.alpha, cfg.T, cfg.K, cfg.H_eff)
+    assert_consistent_pair(res, cfg, dp, np.zeros(3), a)
+
+
+def test_issue_8_example_decelerating_target_gets_a_consistent_pair():
+    """Issue 8: dp (5, 0, 0) mm/step, v (6, 0, 0) mm/step, a (-1.5, 0, 0) mm/step^2.
+    The old loop only shrank the window: first order gives alpha 2.2 (window 8), window
+    8's alpha is 1.072, and it returned (1.072, 8) although K_exec(1.072) = 10. Window
+    8 -> 9 -> 10: only window 10 is a fixed point (its alpha clamps to 1)."""
+    cfg = PPCConfig()
+    dp, v, a = np.array([0.005, 0.0, 0.0]), np.array([0.006, 0.0, 0.0]), np.array([-0.0015, 0.0, 0.0])
+    assert cf.k_exec(1.0 + 1.2, 16, 2, 10) == 8                               # first-order window
+    assert _g(cfg, dp, v, a, 8, 1.0, 0.0, None) == (2, pytest.approx(1.0724107, abs=1e-7))
+    assert _g(cfg, dp, v, a, 9, 1.0, 0.0, None)[0] == 1                      # alpha*(9) = 0.925 -> 1
+    res = cf.solve_closed(dp, v, a, cfg)
+    assert (res.alpha, res.n, res.boundary) == (1.0, 10, False)
+    assert cf.k_exec(res.alpha, 16, 2, 10) == 10
+    assert res.alpha_raw == pytest.approx(0.7767199, abs=1e-7)              # window 10's own optimum
+    # the path channel is window 10's exact optimum at alpha = 1 (all of v and a/2)
+    w = cf.window_coefficients(10, 1.0)
+    np.testing.assert_allclose(res.deltas, np.outer(w.g1, v) + np.outer(w.g2, a / 2), rtol=1e-12)
+
+
+def test_no_fixed_point_gives_the_window_boundary():
+    """An accelerating target where window 9's alpha wants window 10 and window 10's
+    wants window 9: the pair is (T/9, 9), the optimum of window 9 over its alphas."""
+    cfg = PPCConfig()
+    dp = np.array([0.0011, -0.0036, 0.0])
+    dp = dp / np.linalg.norm(dp) * 0.0038
+    v = np.array([-0.0052, 0.0016, 0.0017])
+    a = np.array([0.0007, -0.00118, -0.00066])
+    g9, g10 = _g(cfg, dp, v, a, 9, 1.0, 0.0, None)[0], _g(cfg, dp, v, a, 10, 1.0, 0.0, None)[0]
+    assert g9 > 0 > g10                                                      # a 2-cycle 9 <-> 10
+    res = cf.solve_closed(dp, v, a, cfg)
+    assert res.boundary and res.n == 9 and res.alpha == 16 / 9
+    assert cf.k_exec(res.alpha, 16, 2, 10) == 9
+    # at that alpha the deltas are window 9's exact path optimum (least squares)
+    t_ref, d_ref = lstsq_optimum(dp, v, a, 9, 1.0, t_fixed=16 / 9 - 1)
+    np.testing.assert_allclose(res.deltas, d_ref, rtol=1e-9, atol=1e-15)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), lam=st.floats(0.2, 5.0), lead=st.sampled_from([0.0, 1.0, 2.0]),
+       cap=st.sampled_from([None, 4]), second=st.sampled_from(["exact", "paper"]))
+def test_closed_form_pair_is_consistent_for_any_input(seed, lam, lead, cap, second):
+    rng = np.random.default_rng(seed)
+    dp = rng.normal(0.0, 1.0, 3)
+    dp *= rng.uniform(0.002, 0.02) / np.linalg.norm(dp)
+    v = rng.normal(0.0, 0.005, 3)
+    a = rng.normal(0.0, 0.0015, 3)
+    cfg = PPCConfig(lam=lam, second_order=second)
+    lead = 0.0 if second == "paper" else lead
+    res = cf.solve_closed(dp, v, a, cfg, kexec_cap=cap, lead_steps=lead)
+    assert_consistent_pair(res, cfg, dp, v, a, lam, lead, cap)
+    alpha, n, _, _ = cf.solve_closed_batch(dp[None], v[None], a[None], cfg, kexec_cap=cap, lead_steps=lead)
+    assert (float(alpha[0]), int(n[0])) == (pytest.approx(res.alpha, rel=1e-12), res.n)
 
 
 def test_kexec_cap_and_alpha_filter():

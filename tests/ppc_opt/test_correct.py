@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import ppc_opt
 import solvers
-from ppc_opt.closed_form import cosh_profile, solve_closed
+from ppc_opt.closed_form import cosh_profile, k_exec, solve_closed
 from ppc_opt.config import PPCConfig
 from ppc_opt.errors import PPCInputError
 from ppc_opt.correct import Correction, correct, identity
@@ -321,3 +321,47 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
     else:
         assert c.solver_status == "time_limit" and c.mode_used == "fallback"
         assert not c.time_limit_exceeded and c.fallback_reason == f"solver {backend}: time_limit"
+
+
+# ---------------------------------------------------------------- consistent (alpha, K_exec)
+
+ISSUE_8 = dict(dp=np.array([0.005, 0.0, 0.0]), v=np.array([0.006, 0.0, 0.0]), a=np.array([-0.0015, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_issue_8_example_returns_a_consistent_pair(mode):
+    """Chunk translation (5, 0, 0) mm/step, v (6, 0, 0) mm/step, accel (-1.5, 0, 0)
+    mm/step^2: it returned alpha 1.072 with k_exec 8 while K_exec(1.072) = 10. Now
+    (1.0, 10) in every mode (the target comes back within the window: no pace-up)."""
+    chunk = policy_chunk(0)
+    chunk[:, :3] = ISSUE_8["dp"]
+    c = correct(chunk, ISSUE_8["v"], accel=ISSUE_8["a"], mode=mode)
+    assert (c.alpha, c.k_exec) == (1.0, 10)
+    assert k_exec(c.alpha, 16, 2, 10) == c.k_exec == c.chunk.shape[0]
+    assert c.mode_used == ("qp" if mode == "qp" else "closed") and c.status == "ok"
+    assert "pace_floor" in c.active_constraints
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), mode=st.sampled_from(MODES), near_face=st.booleans(),
+       lead=st.sampled_from([0.0, 2.0]))
+def test_alpha_and_window_are_a_consistent_pair_in_every_mode(seed, mode, near_face, lead):
+    """n == K_exec(alpha) for random chunks, target motions and accelerations, with the
+    workspace and vmax rows binding on about half the draws (QP window walk)."""
+    rng = np.random.default_rng(seed)
+    dp = rng.normal(0.0, 1.0, 3)
+    dp *= rng.uniform(0.004, 0.04) / np.linalg.norm(dp)
+    chunk = policy_chunk(int(seed % 997))
+    chunk[:, :3] = dp + rng.normal(0.0, 0.001, (chunk.shape[0], 3))
+    v = rng.normal(0.0, 0.01, 3)
+    a = rng.normal(0.0, 0.002, 3)
+    x = 0.4 - rng.uniform(0.0, 0.1) if near_face else 0.0
+    tcp = np.array([x, rng.uniform(-0.3, 0.3), rng.uniform(0.05, 0.25)])
+    cap = int(rng.choice([4, 16]))
+    c = correct(chunk, v, mode=mode, accel=a, tcp=tcp, config=PPCConfig(), kexec_cap=cap if cap < 16 else None,
+                 lead_steps=lead)
+    assert c.k_exec == k_exec(c.alpha, 16, 2, 10, cap if cap < 16 else None) == c.chunk.shape[0]
+    assert c.status in ("ok", "projected")
+    viol = check_constraints(c.chunk[:, :3], tcp, None, PPCConfig(), c.enabled_constraints, alpha=c.alpha)
+    if mode != "closed":
+        assert max(viol.values()) <= FEAS_TOL
