@@ -7,6 +7,22 @@ updates the workspace in place and warm-starts from the previous solution; it
 never rebuilds it. ``setup_count`` counts builds, so tests (and users) can see
 that reuse happens.
 
+Outcomes (the contract ``ppc_opt`` relies on; docs/solvers.md "Statuses and
+exceptions"):
+
+* What a solver can legitimately report is a :class:`QPSolution` ``status``:
+  optimal (``"solved"``), infeasible, an iteration or time limit, numerical
+  trouble, a problem the solver finds not convex or unbounded (``"error"``), and
+  the solver library's own solver-failure exceptions, which each backend catches
+  *at its library call* and turns into a status (OSQP ``OSQPException`` for a
+  non-convex or unfactorisable KKT system at setup, CVXPY ``SolverError``,
+  CasADi's ``RuntimeError`` from evaluating the plugin).
+* Everything else raises: a malformed problem
+  (:class:`~solvers.errors.InvalidProblemError`, checked before any solve), a bad
+  argument (``ValueError`` / ``TypeError`` naming it), and programming errors
+  (``TypeError``, ``AttributeError``, ``IndexError``, ``KeyError`` ... in the
+  backend or its glue). Nothing here catches a blanket ``Exception``.
+
 Time limits (SPEC §5: guard every solve with ~1 ms and fall back safely): the
 limit covers the per-solve phase (update + solve + glue), not the one-off build
 of a new structure's workspace, which ``prepare`` can do ahead of time. A backend
@@ -17,8 +33,8 @@ real-time budget sees the overrun.
 from __future__ import annotations
 
 import abc
-from math import isfinite
 from collections import OrderedDict
+from math import isfinite
 from time import perf_counter
 from typing import Any, ClassVar, Union
 
@@ -27,7 +43,7 @@ import numpy as np
 from solvers.errors import InvalidOptionError, InvalidProblemError
 from solvers.problem import QPProblem, QPSolution
 
-#: Every status a :class:`QPSolution` may carry.
+#: Every status a :class:`QPSolution` may carry (meanings: :class:`QPSolution`).
 STATUSES = ("solved", "infeasible", "max_iter", "time_limit", "numerical_error", "error")
 
 #: What ``warm_start=`` accepts: a previous solution (primal and duals used where the
@@ -44,7 +60,8 @@ def structure_key(problem: QPProblem) -> tuple:
     )
 
 
-def split_warm_start(warm_start: WarmStart, n: int, m: int):
+def split_warm_start(warm_start: WarmStart, n: int, m: int
+                     ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """``(x, y, z)`` from a warm start, each None where not available or mis-shaped."""
     if warm_start is None:
         return None, None, None
@@ -67,6 +84,11 @@ class Backend(abc.ABC):
         Backend settings; the accepted names and their defaults are in the class
         attribute ``defaults``. Every backend accepts ``time_limit_s`` (float or
         None: the limit used when ``solve`` is called with ``time_limit_s=None``).
+
+    Raises
+    ------
+    InvalidOptionError
+        An option name the backend does not know.
 
     Attributes
     ----------
@@ -114,7 +136,13 @@ class Backend(abc.ABC):
 
     # ------------------------------------------------------------------ public
     def prepare(self, problem: QPProblem) -> None:
-        """Build (or find) the workspace for ``problem``'s structure, without solving."""
+        """Build (or find) the workspace for ``problem``'s structure, without solving.
+
+        Raises
+        ------
+        InvalidProblemError
+            ``problem`` is malformed.
+        """
         self._workspace(problem)
 
     def solve(self, problem: QPProblem, *, warm_start: WarmStart = None,
@@ -135,26 +163,32 @@ class Backend(abc.ABC):
         Returns
         -------
         QPSolution
-            Never raises for a numerical failure: ``status`` tells. Raises
-            :class:`~solvers.errors.InvalidProblemError` for malformed input.
+            Every outcome a solver can report is a ``status`` (see
+            :class:`QPSolution`), including the library's own solver-failure
+            exceptions, which the backend converts where it calls the library
+            (``extras["exception"]`` keeps the original).
+
+        Raises
+        ------
+        InvalidProblemError
+            ``problem`` is malformed (shapes, dtypes, NaN/inf; checked on every new
+            structure before anything is solved).
+        Exception
+            Anything else raised inside the backend (a programming error: a
+            ``TypeError``, ``AttributeError``, ``IndexError`` ...) propagates
+            unchanged; it is never turned into a status.
         """
         t0 = perf_counter()
-        self.solve_count += 1
         limit = self.options["time_limit_s"] if time_limit_s is None else time_limit_s
-        setup_time = 0.0
-        t_solve = t0
-        try:
-            ws, setup_time = self._workspace(problem)
-            t_solve = perf_counter()
-            sol = self._solve(ws, problem, warm_start, limit)
-        except InvalidProblemError:
-            raise
-        except Exception as exc:  # a backend failure is a status, never an exception
-            sol = QPSolution("error", None, extras={"exception": repr(exc)})
+        self.solve_count += 1
+        ws, setup_time = self._workspace(problem)
+        t_solve = perf_counter()
+        sol = self._solve(ws, problem, warm_start, limit)
         t1 = perf_counter()
         # x @ x is NaN/inf iff some entry is (or |x| > 1e154, equally unusable).
         if sol.status == "solved" and not isfinite(float(sol.x @ sol.x)):
             sol.status = "numerical_error"
+            sol.extras["message"] = "the solver reported success with a non-finite x"
         if limit is not None and sol.status == "solved" and t1 - t_solve > limit:
             sol.status = "time_limit"
             sol.extras["time_limit_exceeded_s"] = t1 - t_solve
@@ -179,7 +213,12 @@ class Backend(abc.ABC):
     @abc.abstractmethod
     def _solve(self, ws: Any, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
-        """Load ``problem``'s data into ``ws``, solve, and return the solution."""
+        """Load ``problem``'s data into ``ws``, solve, and return the solution.
+
+        Catch only the
+        library's solver-failure exceptions, around the library call that raises
+        them, and return them as a status; let everything else propagate.
+        """
 
     # ---------------------------------------------------------------- internal
     def _workspace(self, problem: QPProblem) -> tuple[Any, float]:

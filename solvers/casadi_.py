@@ -14,9 +14,17 @@ Plugins (``plugin=``): every QP plugin of the CasADi wheel works; the default is
 ``daqp``, the fastest exact one measured here (docs/solvers.md has the table;
 ``qrqp`` failed on a fifth of window-16 instances in SPEC §5). Plugin settings go
 in ``plugin_options`` and are merged over quiet defaults.
+
+Failures: a plugin's C++ exception while solving surfaces from the buffer call as
+a plain ``RuntimeError`` (e.g. the osqp plugin asserts when a ``P`` that is not
+positive semidefinite fails its refactorisation); only that call is guarded, and
+it becomes status ``"error"`` with ``extras["exception"]``. A ``RuntimeError``
+while *building* (an unknown plugin option, a structure the plugin cannot take,
+such as hpipm's) is a configuration error and raises.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -42,7 +50,8 @@ QUIET_OPTIONS: dict[str, dict[str, Any]] = {
 }
 
 # CasADi's daqp plugin reports DAQP's integer exit flag as return_status.
-_DAQP_FLAGS = {1: "solved", 2: "solved", -1: "infeasible", -4: "max_iter", -7: "time_limit"}
+_DAQP_FLAGS = {1: "solved", 2: "solved", -1: "infeasible", -3: "error", -4: "max_iter",
+               -5: "error", -7: "time_limit"}
 
 
 def _status(stats: dict[str, Any]) -> str:
@@ -57,6 +66,11 @@ def _status(stats: dict[str, Any]) -> str:
     if isinstance(raw, (int, np.integer)):
         return _DAQP_FLAGS.get(int(raw), "numerical_error")
     text = str(raw).lower()
+    # Plugins' texts: "dual infeasible" (osqp, piqp) and "Unbounded" (HiGHS, qpOASES's
+    # "unboundedness") mean an unbounded problem, i.e. P not positive definite on the
+    # feasible set: "error", as in the native backends. Checked before "infeasib".
+    if "dual infeas" in text or "unbounded" in text:
+        return "error"
     if "infeasib" in text:
         return "infeasible"
     if "iter" in text or unified == "SOLVER_RET_LIMITED":
@@ -158,14 +172,23 @@ class CasADiBackend(Backend):
             ws.x0[...] = ws.x
             ws.lam_a0[...] = ws.lam_a
             ws.lam_x0[...] = ws.lam_x
-        ws.eval()
+        try:
+            ws.eval()
+        except RuntimeError as exc:
+            if type(exc) is not RuntimeError:  # NotImplementedError, RecursionError: bugs
+                raise
+            ws.solved_once = False
+            return QPSolution("error", None, extras={"plugin": self.options["plugin"],
+                                                     "exception": repr(exc)})
         ws.solved_once = True
         stats = ws.buf.stats()
         status = _status(stats)
         extras = {"plugin": self.options["plugin"], "return_status": stats.get("return_status"),
                   "unified_return_status": stats.get("unified_return_status")}
         iterations = int(stats.get("iter_count", -1) or 0)
-        if status in ("infeasible", "error", "numerical_error"):
+        if status != "solved":
+            # What a plugin leaves in x after a failed or stopped solve differs per
+            # plugin (HiGHS: zeros; DAQP: its old buffer): nothing usable.
             return QPSolution(status, None, iterations=max(iterations, 0), extras=extras)
         has_bounds = problem.lb is not None or problem.ub is not None
         return QPSolution(
@@ -174,7 +197,8 @@ class CasADiBackend(Backend):
         )
 
 
-def _bound_arrays(names, nnz, bind) -> dict[str, np.ndarray]:
+def _bound_arrays(names: list[str], nnz: Callable[[int], int],
+                  bind: Callable[[int, memoryview], Any]) -> dict[str, np.ndarray]:
     """One NumPy array per CasADi input/output, bound once into the function buffer."""
     arrays = {}
     for i, name in enumerate(names):

@@ -14,6 +14,13 @@ is not DPP; a parameter times the variable is). With ``use_cones=True`` every
 dropped (they are the polyhedral model the QP backends use instead);
 ``use_cones=False`` keeps the rows and ignores the cones, which makes the
 problem identical to what the other backends solve.
+
+Failures: ``cvxpy.error.SolverError`` from ``Problem.solve`` (CVXPY raises it
+when Clarabel ends in ``NumericalError``, ``InsufficientProgress`` or
+``Unsolved``) becomes ``"numerical_error"``; any other exception (a DCP/DPP
+error, a bad Clarabel setting: ``TypeError``) raises. A ``P`` with a clearly
+negative eigenvalue is ``"error"`` (the other backends' "not convex"), not
+silently clipped.
 """
 from __future__ import annotations
 
@@ -43,10 +50,19 @@ class _Workspace:
                  "cones", "cone_cons", "dropped")
 
 
-def _factor(P: np.ndarray) -> np.ndarray:
-    """``F`` with ``F'F = P`` for a symmetric PSD ``P`` (tiny negative eigenvalues -> 0)."""
+#: An eigenvalue of P below -_PSD_TOL * max|eigenvalue| means P is not PSD (eigh's
+#: own error is ~n * 1e-16 relative; smaller negative values are rounding, set to 0).
+_PSD_TOL = 1e-9
+
+
+def _factor(P: np.ndarray) -> tuple[np.ndarray, float]:
+    """``F`` with ``F'F = P`` for a symmetric PSD ``P`` (tiny negative eigenvalues -> 0),
+    and ``P``'s smallest eigenvalue relative to its largest magnitude (< -_PSD_TOL:
+    not PSD)."""
     w, V = np.linalg.eigh(0.5 * (P + P.T))
-    return np.sqrt(np.maximum(w, 0.0))[:, None] * V.T
+    scale = float(np.abs(w).max(initial=0.0))
+    rel_min = float(w.min(initial=0.0)) / scale if scale > 0.0 else 0.0
+    return np.sqrt(np.maximum(w, 0.0))[:, None] * V.T, rel_min
 
 
 class CVXPYBackend(Backend):
@@ -143,7 +159,12 @@ class CVXPYBackend(Backend):
 
     def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
-        ws.F.value = _factor(problem.P)
+        F, rel_min = _factor(problem.P)
+        if rel_min < -_PSD_TOL:
+            return QPSolution("error", None, extras={
+                "message": f"P is not positive semidefinite (smallest eigenvalue "
+                           f"{rel_min:.3e} x the largest magnitude)"})
+        ws.F.value = F
         ws.q.value = problem.q
         if ws.cons_u is not None or ws.cons_l is not None:
             ws.A.value = problem.A[ws.rows]

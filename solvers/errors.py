@@ -1,8 +1,12 @@
 """Exceptions of the ``solvers`` package (they carry the data needed to act on them).
 
-Only *programming* errors raise: an unknown backend name, a backend whose optional
-dependency is missing, a malformed problem. A solve that fails numerically never
-raises; it returns a :class:`~solvers.problem.QPSolution` whose ``status`` says why.
+These are raised for *programming* errors: an unknown backend name, a backend
+whose optional dependency is missing, an unknown option, a malformed problem.
+Whatever a solver can legitimately report (infeasible, a limit, numerical
+trouble, not convex, the solver library's own solver-failure exception) is not an
+exception but a :class:`~solvers.problem.QPSolution` ``status``; any other
+exception from inside a backend propagates unchanged (``solvers/base.py``,
+"Outcomes").
 """
 from __future__ import annotations
 

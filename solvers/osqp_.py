@@ -24,6 +24,13 @@ and violation 1e-5, vs 1.1e-6 and 1.5e-7 at 1e-6); 1e-4 broke identification;
 the measured setup time, which makes iteration counts machine-dependent);
 ``check_termination = 5`` so a warm-started solve can stop early;
 ``verbose = False`` silences everything, including "Polishing not needed".
+
+Failures: ``osqp.OSQP.setup`` raises ``osqp.OSQPException`` when OSQP cannot
+factorise the KKT system (``OSQP_NONCVX_ERROR``: ``P`` not positive semidefinite;
+``OSQP_LINSYS_SOLVER_INIT_ERROR``); those two become status ``"error"`` (the
+workspace is marked failed and rebuilt on the next solve). Every other
+``OSQPException`` (data or settings validation: a bug here or a bad ``settings``
+entry) raises. A failed data update likewise gives ``"error"`` and a rebuild.
 """
 from __future__ import annotations
 
@@ -55,6 +62,11 @@ _STATUS = {
     _S.OSQP_SIGINT: "error",
     _S.OSQP_UNSOLVED: "error",
 }
+#: ``OSQPException`` codes of ``setup`` that are solver outcomes (reported as "error").
+_SETUP_FAILURES = {
+    int(osqp.SolverError.OSQP_NONCVX_ERROR): "OSQP_NONCVX_ERROR (P not positive semidefinite)",
+    int(osqp.SolverError.OSQP_LINSYS_SOLVER_INIT_ERROR): "OSQP_LINSYS_SOLVER_INIT_ERROR",
+}
 _NO_TIME_LIMIT_S = 1e10  # OSQP's own default ("no limit")
 _POLISH_TOL = 1e-9       # relative feasibility / multiplier-sign slack of the polish
 
@@ -62,7 +74,7 @@ _POLISH_TOL = 1e-9       # relative feasibility / multiplier-sign slack of the p
 class _Workspace:
     __slots__ = ("solver", "wrapper", "n", "m", "nb", "bidx", "P_pat", "A_pat", "a_pos",
                  "Ax", "Px_bytes", "A_bytes", "l", "u", "l_box", "u_box", "l_rows",
-                 "u_rows", "inf", "time_limit_s", "S")
+                 "u_rows", "inf", "time_limit_s", "S", "failure")
 
 
 class OSQPBackend(Backend):
@@ -103,11 +115,12 @@ class OSQPBackend(Backend):
         return structure_key(problem), fin_lb, fin_ub
 
     def _fits(self, ws: _Workspace, problem: QPProblem) -> bool:
-        return ws.P_pat.fits(problem.P) and ws.A_pat.fits(problem.A)
+        return ws.failure is None and ws.P_pat.fits(problem.P) and ws.A_pat.fits(problem.A)
 
     def _build(self, problem: QPProblem, previous: _Workspace | None) -> _Workspace:
         n, m = problem.n, problem.m
         ws = _Workspace()
+        ws.failure = None
         ws.n, ws.m = n, m
         bounded = np.zeros(n, dtype=bool)
         if problem.lb is not None:
@@ -166,12 +179,21 @@ class OSQPBackend(Backend):
             **self.options["settings"],
         }
         ws.wrapper = osqp.OSQP()
-        # OSQP refuses l > u at setup; such a problem is infeasible, which the solve
-        # reports. Build on a consistent copy so the workspace stays usable.
-        ws.wrapper.setup(P_csc, problem.q.astype(float), A_csc, np.minimum(ws.l, ws.u),
-                         ws.u.copy(), **settings)
-        ws.solver = ws.wrapper._solver
         ws.time_limit_s = None
+        try:
+            # OSQP refuses l > u at setup; such a problem is infeasible, which the solve
+            # reports. Build on a consistent copy so the workspace stays usable.
+            ws.wrapper.setup(P_csc, problem.q.astype(float), A_csc, np.minimum(ws.l, ws.u),
+                             ws.u.copy(), **settings)
+        except osqp.OSQPException as exc:
+            code = exc.args[0] if exc.args else None
+            if code not in _SETUP_FAILURES:
+                raise
+            ws.failure = {"message": f"osqp setup failed: {_SETUP_FAILURES[code]}",
+                          "exception": repr(exc)}
+            ws.solver = None
+            return ws
+        ws.solver = ws.wrapper._solver
         return ws
 
     @staticmethod
@@ -186,6 +208,8 @@ class OSQPBackend(Backend):
 
     def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
+        if ws.failure is not None:
+            return QPSolution("error", None, extras=dict(ws.failure))
         solver = ws.solver
         if time_limit_s != ws.time_limit_s:
             ws.wrapper.update_settings(
@@ -196,7 +220,8 @@ class OSQPBackend(Backend):
         if (ws.l > ws.u).any():
             return QPSolution("infeasible", None, extras={"message": "some l > u"})
         if solver.update_data_vec(q=problem.q, l=ws.l, u=ws.u):
-            return QPSolution("error", None, extras={"message": "osqp_update_data_vec failed"})
+            ws.failure = {"message": "osqp_update_data_vec failed"}
+            return QPSolution("error", None, extras=dict(ws.failure))
         Px = ws.P_pat.values(problem.P)
         A_vals = ws.A_pat.values(problem.A)
         Px_bytes, A_bytes = Px.tobytes(), A_vals.tobytes()
@@ -207,8 +232,11 @@ class OSQPBackend(Backend):
                 ws.Ax[ws.a_pos] = A_vals
             if solver.update_data_mat(P_x=Px if new_P else None, P_i=None,
                                       A_x=ws.Ax if new_A else None, A_i=None):
-                return QPSolution("error", None,
-                                  extras={"message": "osqp_update_data_mat failed"})
+                # OSQP has already overwritten its copy of P/A (e.g. a P that is not
+                # positive semidefinite fails the refactorisation): rebuild next time.
+                ws.failure = {"message": "osqp_update_data_mat failed (P not positive "
+                                         "semidefinite, or the KKT refactorisation failed)"}
+                return QPSolution("error", None, extras=dict(ws.failure))
             ws.Px_bytes, ws.A_bytes = Px_bytes, A_bytes
         if warm_start is not None:
             x0, y0, z0 = split_warm_start(warm_start, ws.n, ws.m)

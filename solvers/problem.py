@@ -145,10 +145,30 @@ class QPSolution:
     Attributes
     ----------
     status : str
-        One of ``"solved"``, ``"infeasible"``, ``"max_iter"``, ``"time_limit"``,
-        ``"numerical_error"``, ``"error"``.
+        One of :data:`solvers.STATUSES`:
+
+        * ``"solved"``: optimal within the backend's tolerances; ``x`` is finite.
+        * ``"infeasible"``: the solver proved (or, for ``l > u``, the backend saw)
+          that no ``x`` satisfies the constraints.
+        * ``"max_iter"``: stopped at its iteration limit without converging.
+        * ``"time_limit"``: stopped by its time limit (or, for a backend that
+          cannot stop itself, converged after the limit had passed).
+        * ``"numerical_error"``: numerical trouble: an inaccurate or non-finite
+          result, cycling, a solver that reported success without a point, or
+          CVXPY's ``SolverError`` (Clarabel: numerical error, insufficient
+          progress).
+        * ``"error"``: the solver found the problem not convex or unbounded
+          (``P`` not positive semidefinite), or failed inside the library
+          (OSQP's setup exception, a CasADi plugin's exception).
+
+        ``extras["message"]`` says why where the backend decided the status;
+        ``extras["exception"]`` holds the ``repr`` of a library exception that
+        became a status.
     x : (n,) array or None
-        Primal solution (None when the backend produced nothing usable).
+        Primal solution. For ``"max_iter"``, ``"time_limit"`` and
+        ``"numerical_error"`` some backends (OSQP, CVXPY) leave their last
+        iterate here, for diagnosis only: it is not a solution (``found`` is
+        False). None when the backend produced nothing usable.
     y : (m,) array or None
         Duals of the ``A`` rows (sign convention of OSQP), where available.
     z : (n,) array or None
@@ -161,7 +181,8 @@ class QPSolution:
         Wall time spent building or updating the backend workspace.
     backend : str
     extras : dict
-        Backend-specific raw information (raw status code, message ...).
+        Backend-specific raw information (raw status code, message, the
+        library's exception as ``repr`` ...).
     """
 
     status: str

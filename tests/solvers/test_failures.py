@@ -1,11 +1,28 @@
-"""Failures are statuses, never exceptions; malformed input raises clearly."""
+"""What a solver can report is a status; malformed input and programming errors raise.
+
+The contract of ``solvers/base.py`` ("Outcomes"), which ``ppc_opt`` relies on: a
+status for every legitimate solver outcome (including the libraries' own
+solver-failure exceptions), an exception for everything else.
+"""
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 import solvers
 from qp_factory import active_qp, infeasible_qp
+
+_AVAILABLE = solvers.available()
+
+
+def not_convex_qp() -> solvers.QPProblem:
+    """``P`` with a negative eigenvalue, unbounded below along ``(-1/3, 1, -1/3, -1/3)``
+    (curvature -5/9), a direction the one row ``-1 <= sum(x) <= 1`` leaves free."""
+    n = 4
+    return solvers.QPProblem(np.diag([1.0, -1.0, 2.0, 1.0]), np.ones(n), np.ones((1, n)),
+                             np.array([-1.0]), np.array([1.0]))
 
 
 def test_infeasible_rows_report_infeasible(case, backend):
@@ -42,24 +59,6 @@ def test_infeasible_then_feasible_same_structure(case, backend, reference):
     np.testing.assert_allclose(sol.x, reference.solve(good).x, atol=case.atol, rtol=case.rtol)
 
 
-def test_tiny_time_limit_reports_time_limit(case, backend):
-    problem = active_qp(np.random.default_rng(0), 8)
-    backend.prepare(problem)
-    sol = backend.solve(problem, time_limit_s=1e-9)
-    assert sol.status == "time_limit", sol.extras
-    assert not sol.found
-    # The limit is per call: without it the same workspace solves normally.
-    assert backend.solve(problem).status == "solved"
-
-
-def test_time_limit_option_is_the_default_limit(case):
-    backend = solvers.backend_class(case.backend)(**case.options, time_limit_s=1e-9)
-    problem = active_qp(np.random.default_rng(1), 3)
-    backend.prepare(problem)
-    assert backend.solve(problem).status == "time_limit"
-    assert backend.solve(problem, time_limit_s=10.0).status == "solved"
-
-
 @pytest.mark.parametrize("field, value, message", [
     ("P", np.eye(3), "QPProblem.P: expected shape (4, 4)"),
     ("A", np.ones((2, 3)), "QPProblem.A: expected shape (2, 4)"),
@@ -91,3 +90,114 @@ def test_a_list_instead_of_an_array_is_malformed_input(case, backend):
     problem = solvers.QPProblem(np.eye(2), [0.0, 1.0], np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     with pytest.raises(solvers.InvalidProblemError, match="QPProblem.q"):
         backend.solve(problem)
+
+
+# --------------------------------------------------------------------------------------
+# Errors inside a backend raise; they are never turned into a status.
+
+#: A setting the library (or the backend's glue) rejects with a TypeError, per backend.
+WRONG_TYPE_SETTING = {
+    "daqp": {"settings": {"iter_limit": "many"}},        # daqp.Model.settings (Cython)
+    "osqp": {"settings": {"max_iter": "many"}},          # osqp.OSQP.setup (pybind11)
+    "casadi": {"plugin_options": ["not", "a", "dict"]},  # merged with ** in the build
+    "cvxpy": {"solver_options": {"max_iter": "many"}},   # CVXPY's Clarabel settings
+}
+
+
+def test_a_type_error_inside_the_backend_propagates(case):
+    backend = solvers.backend_class(case.backend)(**case.options,
+                                                  **WRONG_TYPE_SETTING[case.backend])
+    with pytest.raises(TypeError):
+        backend.solve(active_qp(np.random.default_rng(4), 3))
+
+
+@pytest.mark.skipif(not _AVAILABLE["casadi"], reason="needs casadi")
+def test_casadi_build_error_raises():
+    """An unknown plugin option makes ``casadi.conic`` raise while building: a
+    configuration error, not a solver outcome."""
+    backend = solvers.backend_class("casadi")(plugin_options={"no_such_option": 1})
+    with pytest.raises(RuntimeError, match="no_such_option"):
+        backend.solve(active_qp(np.random.default_rng(4), 3))
+
+
+def test_invalid_problem_error_propagates_on_a_known_structure(case, backend):
+    """A malformed problem raises even when its structure key matches a workspace
+    (here: a list where ``q`` goes, after a solve of the same shapes)."""
+    problem = active_qp(np.random.default_rng(5), 2)
+    assert backend.solve(problem).status == "solved"
+    with pytest.raises(solvers.InvalidProblemError, match="QPProblem.q"):
+        backend.solve(dataclasses.replace(problem, q=problem.q.tolist()))
+
+
+# --------------------------------------------------------------------------------------
+# What a library reports as a solver failure (exception or flag) becomes a status.
+
+#: Status for a P that is not positive semidefinite. CasADi's daqp plugin returns
+#: flag 0 ("SOLVER_RET_UNKNOWN") instead of DAQP's "non-convex", so it cannot tell.
+NOT_CONVEX_STATUS = {"casadi-daqp": "numerical_error"}
+
+
+def test_a_p_that_is_not_convex_is_reported_never_solved(case, backend):
+    sol = backend.solve(not_convex_qp())
+    assert sol.status == NOT_CONVEX_STATUS.get(case.id, "error"), sol.extras
+    assert sol.x is None and not sol.found
+    # The workspace (or its rebuild) serves the next, convex problem of the structure.
+    bad = not_convex_qp()
+    good = dataclasses.replace(bad, P=np.diag([1.0, 1.0, 2.0, 1.0]))
+    sol = backend.solve(good)
+    assert sol.status == "solved", sol.extras
+    np.testing.assert_allclose(sol.x, solvers.backend_class("daqp")().solve(good).x,
+                               atol=case.atol, rtol=case.rtol)
+
+
+@pytest.mark.skipif(not _AVAILABLE["osqp"], reason="needs osqp")
+def test_osqp_setup_exception_becomes_status_error():
+    """OSQP's setup raises ``OSQPException(OSQP_NONCVX_ERROR)`` for this P."""
+    backend = solvers.backend_class("osqp")()
+    sol = backend.solve(not_convex_qp())
+    assert sol.status == "error"
+    assert sol.extras["exception"].startswith("OSQPException")
+    assert "OSQP_NONCVX_ERROR" in sol.extras["message"]
+    # The failed workspace is not reused: the next solve of the structure rebuilds.
+    backend.solve(not_convex_qp())
+    assert backend.setup_count == 2
+
+
+@pytest.mark.skipif(not _AVAILABLE["casadi"], reason="needs casadi")
+def test_casadi_plugin_exception_becomes_status_error():
+    """CasADi's osqp plugin raises RuntimeError from the solve when OSQP refuses the
+    KKT factorisation of a P that is not positive semidefinite."""
+    sol = solvers.backend_class("casadi")(plugin="osqp").solve(not_convex_qp())
+    assert sol.status == "error"
+    assert sol.extras["exception"].startswith("RuntimeError")
+    assert "osqp" in sol.extras["exception"]
+
+
+@pytest.mark.skipif(not _AVAILABLE["cvxpy"], reason="needs cvxpy")
+def test_cvxpy_solver_error_becomes_numerical_error():
+    """With steps capped at 1e-12 of the way to the boundary Clarabel makes no progress
+    ("InsufficientProgress"), which CVXPY raises as ``cvxpy.error.SolverError``."""
+    backend = solvers.backend_class("cvxpy")(use_cones=False,
+                                             solver_options={"max_step_fraction": 1e-12})
+    sol = backend.solve(active_qp(np.random.default_rng(0), 8))
+    assert sol.status == "numerical_error"
+    assert sol.extras["exception"].startswith("SolverError")
+    assert sol.x is None
+
+
+def test_tiny_time_limit_reports_time_limit(case, backend):
+    problem = active_qp(np.random.default_rng(0), 8)
+    backend.prepare(problem)
+    sol = backend.solve(problem, time_limit_s=1e-9)
+    assert sol.status == "time_limit", sol.extras
+    assert not sol.found
+    # The limit is per call: without it the same workspace solves normally.
+    assert backend.solve(problem).status == "solved"
+
+
+def test_time_limit_option_is_the_default_limit(case):
+    backend = solvers.backend_class(case.backend)(**case.options, time_limit_s=1e-9)
+    problem = active_qp(np.random.default_rng(1), 3)
+    backend.prepare(problem)
+    assert backend.solve(problem).status == "time_limit"
+    assert backend.solve(problem, time_limit_s=10.0).status == "solved"
