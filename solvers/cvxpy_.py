@@ -18,9 +18,10 @@ problem identical to what the other backends solve.
 Failures: ``cvxpy.error.SolverError`` from ``Problem.solve`` (CVXPY raises it
 when Clarabel ends in ``NumericalError``, ``InsufficientProgress`` or
 ``Unsolved``) becomes ``"numerical_error"``; any other exception (a DCP/DPP
-error, a bad Clarabel setting: ``TypeError``) raises. A ``P`` with a clearly
-negative eigenvalue is ``"error"`` (the other backends' "not convex"), not
-silently clipped.
+error, a bad Clarabel setting: ``TypeError``) raises. An optimal status without
+a primal or dual value is ``"numerical_error"`` with ``extras["message"]``. A
+``P`` with a clearly negative eigenvalue is ``"error"`` (the other backends'
+"not convex"), not silently clipped.
 """
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ import numpy as np
 from solvers.base import Backend, structure_key, WarmStart
 from solvers.problem import QPProblem, QPSolution
 
+#: CVXPY statuses -> ours (``user_limit`` is decided in ``_solve``; anything not
+#: here, e.g. ``infeasible_or_unbounded``, is "numerical_error").
 _STATUS = {
     cp.OPTIMAL: "solved",
     cp.OPTIMAL_INACCURATE: "numerical_error",
@@ -73,10 +76,15 @@ class CVXPYBackend(Backend):
     use_cones : bool
         Impose ``problem.cones`` exactly (True, default) or use the linear rows.
     tol : float
-        Clarabel's ``tol_gap_abs``, ``tol_gap_rel``, ``tol_feas`` and
-        ``tol_ktratio``. 1e-12: an objective-gap tolerance ``g`` leaves an error
-        of order ``sqrt(g / lambda_min(P))`` in ``x``, and PPC objectives are
-        ~1e-5 (mm-scale residuals), so 1e-10 left 1e-8 relative error in x.
+        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_ktratio``. 1e-12:
+        an objective-gap tolerance ``g`` leaves an error of order
+        ``sqrt(g / lambda_min(P))`` in ``x``, and PPC objectives are ~1e-5
+        (mm-scale residuals), so 1e-10 left 1e-8 relative error in x.
+    tol_feas : float
+        Clarabel's ``tol_feas`` (relative primal/dual feasibility). 1e-10: at 1e-12
+        Clarabel ended "AlmostSolved" (``numerical_error`` here) on 2 of 60 PPC
+        problems with exact cones and on a 3-variable cone test problem, with x
+        already exact to 1e-13; at 1e-10 all were solved in the same iterations.
     max_iter : int
     solver_options : dict
         Further Clarabel settings, passed through ``Problem.solve``.
@@ -84,7 +92,8 @@ class CVXPYBackend(Backend):
 
     name = "cvxpy"
     supports_cones = True
-    defaults = {"use_cones": True, "tol": 1e-12, "max_iter": 200, "solver_options": {}}
+    defaults = {"use_cones": True, "tol": 1e-12, "tol_feas": 1e-10, "max_iter": 200,
+                "solver_options": {}}
 
     def _dropped(self, problem: QPProblem) -> np.ndarray:
         dropped = np.zeros(problem.m, dtype=bool)
@@ -180,7 +189,8 @@ class CVXPYBackend(Backend):
         for (F, g, r), cone in zip(ws.cones, problem.cones):
             F.value, g.value, r.value = cone.F, cone.g, float(cone.r)
         tol = self.options["tol"]
-        settings = {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol,
+        settings = {"tol_gap_abs": tol, "tol_gap_rel": tol,
+                    "tol_feas": self.options["tol_feas"],
                     "tol_ktratio": tol, "max_iter": self.options["max_iter"],
                     **self.options["solver_options"]}
         # Always set: CVXPY may keep the Clarabel solver between solves, and a
@@ -195,15 +205,30 @@ class CVXPYBackend(Backend):
             return QPSolution("numerical_error", None, extras={"exception": repr(exc)})
         stats = ws.problem.solver_stats
         raw = ws.problem.status
-        status = _STATUS.get(raw)
         iterations = int(stats.num_iters or 0) if stats is not None else 0
-        if status is None:  # user_limit: Clarabel stopped on iterations or on time
+        extras: dict[str, Any] = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
+        if raw == cp.USER_LIMIT:  # Clarabel stopped on iterations or on time
             stopped_early = iterations < self.options["max_iter"]
             status = "time_limit" if time_limit_s is not None and stopped_early else "max_iter"
-        extras = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
-        if status in ("infeasible", "error") or ws.x.value is None:
-            return QPSolution(status if ws.x.value is None or status != "solved" else "error",
-                              None, iterations=iterations, extras=extras)
+        else:
+            status = _STATUS.get(raw, "numerical_error")
+        if status in ("infeasible", "error"):
+            return QPSolution(status, None, iterations=iterations, extras=extras)
+        x = ws.x.value
+        if status != "solved":  # max_iter / time_limit / numerical_error: last iterate
+            return QPSolution(status, None if x is None else np.array(x),
+                              iterations=iterations, extras=extras)
+        values = {"x": x}
+        values.update({c: getattr(ws, c).dual_value
+                       for c in ("cons_u", "cons_l", "cons_lb", "cons_ub")
+                       if getattr(ws, c) is not None})
+        values.update({f"cone_cons[{i}]": c.dual_value for i, c in enumerate(ws.cone_cons)})
+        missing = [name for name, value in values.items() if value is None]
+        if missing:
+            # CVXPY said optimal but left values unset: not a solution to hand on.
+            extras["message"] = (f"cvxpy status {raw!r} without a value for "
+                                 f"{', '.join(missing)}")
+            return QPSolution("numerical_error", None, iterations=iterations, extras=extras)
         y = np.zeros(problem.m)
         if ws.cons_u is not None:
             y[ws.rows[ws.sel_u]] += ws.cons_u.dual_value
@@ -218,6 +243,6 @@ class CVXPYBackend(Backend):
                 z[ws.idx_lb] -= ws.cons_lb.dual_value
         if ws.cone_cons:
             extras["cone_duals"] = [float(np.atleast_1d(c.dual_value)[0]) for c in ws.cone_cons]
-        return QPSolution(status, np.array(ws.x.value), y=y, z=z,
+        return QPSolution(status, np.array(x), y=y, z=z,
                           objective=float(ws.problem.value), iterations=iterations,
                           extras=extras)

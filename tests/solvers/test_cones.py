@@ -26,6 +26,7 @@ def test_box_model_differs_when_the_box_is_active():
     problem = box_vs_cone_qp()
     box = solvers.backend_class("cvxpy")(use_cones=False).solve(problem)
     cone = solvers.backend_class("cvxpy")(use_cones=True).solve(problem)
+    assert box.status == cone.status == "solved"
     np.testing.assert_allclose(box.x, [1.0, 1.0], atol=1e-8)
     assert np.linalg.norm(box.x) > 1.4  # the box corner lies outside the 2-norm ball
     assert np.max(np.abs(box.x - cone.x)) > 0.25
@@ -34,6 +35,7 @@ def test_box_model_differs_when_the_box_is_active():
 
 def test_qp_backends_ignore_cones_and_use_the_rows(case, backend):
     sol = backend.solve(box_vs_cone_qp())
+    assert sol.status == "solved", sol.extras
     np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=case.atol)
 
 
@@ -42,6 +44,7 @@ def test_inactive_cone_changes_nothing():
     inside = solvers.QPProblem(problem.P, np.array([-0.5, -0.2]), problem.A, problem.l,
                                problem.u, row_labels=problem.row_labels, cones=problem.cones)
     sol = solvers.backend_class("cvxpy")().solve(inside)
+    assert sol.status == "solved", sol.extras
     np.testing.assert_allclose(sol.x, [0.25, 0.1], atol=1e-8)
 
 
@@ -55,6 +58,9 @@ def test_cone_with_offset_and_rows_kept_for_other_labels():
     problem = solvers.QPProblem(P, q, A, l, u, row_labels=("vmax",) * 3 + ("workspace",),
                                 cones=(cone,))
     sol = solvers.backend_class("cvxpy")().solve(problem)
+    # At tol_feas 1e-12 Clarabel called this "AlmostSolved" (x exact to 1e-13): the
+    # status is asserted, so the reference's default tolerances must reach "solved".
+    assert sol.status == "solved", sol.extras
     assert sol.extras["dropped_rows"] == 3
     # Optimum: on the unit sphere with x3 = 0.5 (the kept row), x1 = sqrt(0.75).
     np.testing.assert_allclose(sol.x, [np.sqrt(0.75), 0.0, 0.5], atol=1e-7)

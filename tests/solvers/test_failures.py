@@ -185,6 +185,29 @@ def test_cvxpy_solver_error_becomes_numerical_error():
     assert sol.x is None
 
 
+@pytest.mark.skipif(not _AVAILABLE["cvxpy"], reason="needs cvxpy")
+def test_cvxpy_optimal_without_x_is_numerical_error(monkeypatch):
+    """CVXPY reporting "optimal" but leaving the variable without a value (no real
+    problem provokes it, so the real solve runs and then its values are cleared) is
+    a numerical_error that says why, not a "solved" with x None."""
+    import cvxpy as cp
+
+    unpack = cp.Problem.unpack
+
+    def unpack_without_values(self, solution):
+        unpack(self, solution)
+        for v in self.variables():
+            v.save_value(None)
+
+    monkeypatch.setattr(cp.Problem, "unpack", unpack_without_values)
+    sol = solvers.backend_class("cvxpy")(use_cones=False).solve(
+        active_qp(np.random.default_rng(0), 3))
+    assert sol.status == "numerical_error"
+    assert sol.extras["status"] == cp.OPTIMAL
+    assert "without a value for x" in sol.extras["message"]
+    assert sol.x is None and not sol.found
+
+
 def test_tiny_time_limit_reports_time_limit(case, backend):
     problem = active_qp(np.random.default_rng(0), 8)
     backend.prepare(problem)
