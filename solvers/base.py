@@ -25,10 +25,13 @@ exceptions"):
 
 Time limits (SPEC §5: guard every solve with ~1 ms and fall back safely): the
 limit covers the per-solve phase (update + solve + glue), not the one-off build
-of a new structure's workspace, which ``prepare`` can do ahead of time. A backend
-that cannot stop itself is checked after the fact: a solve that took longer than
-the limit reports ``"time_limit"`` even if it converged, so a caller with a
-real-time budget sees the overrun.
+of a new structure's workspace, which ``prepare`` can do ahead of time. Each
+backend passes the limit to its solver where the solver takes one (checked
+between the solver's iterations; what each one bounds is in docs/solvers.md).
+A solve that converged is kept even if it overran the limit: its status stays
+``"solved"`` and ``QPSolution.time_limit_exceeded`` is True, so a caller with a
+real-time budget sees the overrun and decides. ``"time_limit"`` means only that
+the solver stopped because of its limit, without a solution.
 """
 from __future__ import annotations
 
@@ -49,6 +52,23 @@ STATUSES = ("solved", "infeasible", "max_iter", "time_limit", "numerical_error",
 #: What ``warm_start=`` accepts: a previous solution (primal and duals used where the
 #: backend can), a primal guess ``x`` of shape ``(n,)``, or None.
 WarmStart = Union[QPSolution, np.ndarray, None]
+
+
+def check_time_limit(name: str, value: Any) -> float | None:
+    """``value`` if it is None or a positive number of seconds, else ``ValueError``.
+
+    Zero is refused because the solvers disagree on it (OSQP and DAQP read 0 as "no
+    limit", Clarabel as "stop at once"); pass None for no limit.
+    """
+    if value is None:
+        return None
+    try:
+        ok = value > 0  # False for NaN
+    except TypeError:
+        ok = False
+    if not ok or isinstance(value, bool):
+        raise ValueError(f"{name}: expected a positive number of seconds or None, got {value!r}")
+    return value
 
 
 def structure_key(problem: QPProblem) -> tuple:
@@ -82,13 +102,16 @@ class Backend(abc.ABC):
     ----------
     **options
         Backend settings; the accepted names and their defaults are in the class
-        attribute ``defaults``. Every backend accepts ``time_limit_s`` (float or
-        None: the limit used when ``solve`` is called with ``time_limit_s=None``).
+        attribute ``defaults``. Every backend accepts ``time_limit_s`` (a positive
+        float in s, or None: the limit used when ``solve`` is called with
+        ``time_limit_s=None``).
 
     Raises
     ------
     InvalidOptionError
         An option name the backend does not know.
+    ValueError
+        ``time_limit_s`` is not None or a positive number.
 
     Attributes
     ----------
@@ -114,6 +137,7 @@ class Backend(abc.ABC):
         unknown = set(options) - set(self.defaults) - {"time_limit_s"}
         if unknown:
             raise InvalidOptionError(self.name, unknown, [*self.defaults, "time_limit_s"])
+        check_time_limit("time_limit_s", options.get("time_limit_s"))
         self.options: dict[str, Any] = {"time_limit_s": None, **self.defaults, **options}
         self.setup_count = 0
         self.solve_count = 0
@@ -157,8 +181,10 @@ class Backend(abc.ABC):
             previous solution of the same structure (the usual receding-horizon
             warm start).
         time_limit_s : float or None
-            Wall-time budget of this solve in s; None uses ``options["time_limit_s"]``
-            (None there: no limit).
+            Wall-time budget of this solve in s (> 0); None uses
+            ``options["time_limit_s"]`` (None there: no limit). Passed to the
+            solver where it takes one; a converged solve that overran it is kept
+            and flagged ``time_limit_exceeded``.
 
         Returns
         -------
@@ -173,6 +199,8 @@ class Backend(abc.ABC):
         InvalidProblemError
             ``problem`` is malformed (shapes, dtypes, NaN/inf; checked on every new
             structure before anything is solved).
+        ValueError
+            ``time_limit_s`` is not None or a positive number.
         Exception
             Anything else raised inside the backend (a programming error: a
             ``TypeError``, ``AttributeError``, ``IndexError`` ...) propagates
@@ -180,6 +208,8 @@ class Backend(abc.ABC):
         """
         t0 = perf_counter()
         limit = self.options["time_limit_s"] if time_limit_s is None else time_limit_s
+        if time_limit_s is not None:
+            check_time_limit("time_limit_s", time_limit_s)
         self.solve_count += 1
         ws, setup_time = self._workspace(problem)
         t_solve = perf_counter()
@@ -189,9 +219,7 @@ class Backend(abc.ABC):
         if sol.status == "solved" and not isfinite(float(sol.x @ sol.x)):
             sol.status = "numerical_error"
             sol.extras["message"] = "the solver reported success with a non-finite x"
-        if limit is not None and sol.status == "solved" and t1 - t_solve > limit:
-            sol.status = "time_limit"
-            sol.extras["time_limit_exceeded_s"] = t1 - t_solve
+        sol.time_limit_exceeded = limit is not None and t1 - t_solve > limit
         sol.solve_time_s = t1 - t0
         sol.setup_time_s = setup_time
         sol.backend = self.name
@@ -215,7 +243,7 @@ class Backend(abc.ABC):
                time_limit_s: float | None) -> QPSolution:
         """Load ``problem``'s data into ``ws``, solve, and return the solution.
 
-        Catch only the
+        Pass ``time_limit_s`` to the solver if it takes a limit. Catch only the
         library's solver-failure exceptions, around the library call that raises
         them, and return them as a status; let everything else propagate.
         """

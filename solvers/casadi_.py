@@ -21,6 +21,15 @@ positive semidefinite fails its refactorisation); only that call is guarded, and
 it becomes status ``"error"`` with ``extras["exception"]``. A ``RuntimeError``
 while *building* (an unknown plugin option, a structure the plugin cannot take,
 such as hpipm's) is a configuration error and raises.
+
+Time limit: among the plugins only HiGHS takes a wall-clock limit through CasADi
+(``highs.time_limit``; :data:`TIME_LIMIT_PLUGINS`). It is a build option, so a
+solve whose limit differs from the one the HiGHS solver was built with rebuilds
+it (counted in ``setup_count``). CasADi 3.8.2's daqp, osqp, piqp and proxqp
+interfaces refuse a ``time_limit`` option ("Unknown option"), qrqp and hpipm have
+none, and qpOASES's ``CPUtime`` is accepted but had no effect here (a 2.1 s solve
+with ``CPUtime`` 1e-4 s ran to the end). For those the limit is only checked after
+the solve (``QPSolution.time_limit_exceeded``).
 """
 from __future__ import annotations
 
@@ -49,6 +58,16 @@ QUIET_OPTIONS: dict[str, dict[str, Any]] = {
     "proxqp": {},
 }
 
+def _highs_time_limit(options: dict[str, Any], limit_s: float | None) -> dict[str, Any]:
+    highs = {**options.get("highs", {}), "time_limit": np.inf if limit_s is None else limit_s}
+    return {**options, "highs": highs}
+
+
+#: Plugins that take a wall-clock limit: plugin -> (options, limit in s or None) -> options.
+TIME_LIMIT_PLUGINS: dict[str, Callable[[dict[str, Any], float | None], dict[str, Any]]] = {
+    "highs": _highs_time_limit,
+}
+
 # CasADi's daqp plugin reports DAQP's integer exit flag as return_status.
 _DAQP_FLAGS = {1: "solved", 2: "solved", -1: "infeasible", -3: "error", -4: "max_iter",
                -5: "error", -7: "time_limit"}
@@ -73,10 +92,10 @@ def _status(stats: dict[str, Any]) -> str:
         return "error"
     if "infeasib" in text:
         return "infeasible"
+    if "time" in text:  # before LIMITED: HiGHS reports "Time limit reached" as LIMITED
+        return "time_limit"
     if "iter" in text or unified == "SOLVER_RET_LIMITED":
         return "max_iter"
-    if "time" in text:
-        return "time_limit"
     return "numerical_error"
 
 
@@ -88,7 +107,7 @@ def _sparsity(pattern: Pattern) -> ca.Sparsity:
 class _Workspace:
     __slots__ = ("solver", "buf", "eval", "P_pat", "A_pat", "inputs", "outputs", "h", "g",
                  "a", "lba", "uba", "lbx", "ubx", "x0", "lam_x0", "lam_a0", "x", "cost",
-                 "lam_a", "lam_x", "solved_once")
+                 "lam_a", "lam_x", "solved_once", "time_limit_s")
 
 
 class CasADiBackend(Backend):
@@ -123,9 +142,17 @@ class CasADiBackend(Backend):
         ws = _Workspace()
         ws.P_pat = Pattern.of(p_mask)
         ws.A_pat = Pattern.of(a_mask)
+        self._make_solver(ws, self.options["time_limit_s"])
+        return ws
+
+    def _make_solver(self, ws: _Workspace, time_limit_s: float | None) -> None:
+        """Create the conic solver and its buffer for ``ws``'s patterns."""
         plugin = self.options["plugin"]
         opts = {**QUIET_OPTIONS.get(plugin, {}), **self.options["plugin_options"],
                 "error_on_fail": False}
+        if plugin in TIME_LIMIT_PLUGINS:
+            opts = TIME_LIMIT_PLUGINS[plugin](opts, time_limit_s)
+        ws.time_limit_s = time_limit_s
         # qpOASES prints its licence banner from C when its memory is created
         # (inside buffer()), whatever printLevel says: silence the build only.
         with c_stdout_silenced():
@@ -142,10 +169,12 @@ class CasADiBackend(Backend):
         ws.lbx[...] = -np.inf
         ws.ubx[...] = np.inf
         ws.solved_once = False
-        return ws
 
     def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
+        if self.options["plugin"] in TIME_LIMIT_PLUGINS and time_limit_s != ws.time_limit_s:
+            self._make_solver(ws, time_limit_s)  # the limit is a build option
+            self.setup_count += 1
         ws.h[...] = ws.P_pat.values(problem.P)
         ws.g[...] = problem.q
         if problem.m:

@@ -22,6 +22,12 @@ error, a bad Clarabel setting: ``TypeError``) raises. An optimal status without
 a primal or dual value is ``"numerical_error"`` with ``extras["message"]``. A
 ``P`` with a clearly negative eigenvalue is ``"error"`` (the other backends'
 "not convex"), not silently clipped.
+
+Time limit: Clarabel's ``time_limit`` setting, checked once per interior-point
+iteration; CVXPY's re-canonicalisation of the parameters (~1 ms) and the
+unpacking of the solution are not bounded. Clarabel stopping on it comes back
+as CVXPY's ``user_limit``, read as ``"time_limit"`` when fewer than ``max_iter``
+iterations ran; ``x`` then holds the last interior-point iterate.
 """
 from __future__ import annotations
 

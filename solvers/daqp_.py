@@ -8,9 +8,18 @@ refactorises, the dominant cost at window 16) and keeps the previous *active
 set* as the warm start. Simple bounds are passed natively (DAQP's first ``n``
 bound entries), not as extra rows.
 
-DAQP has no wall-clock limit for plain QPs (its ``time_limit`` setting did not
-stop a 10-iteration solve at 1e-7 s here), so the limit is checked after the
-solve (see :mod:`solvers.base`); it stops by ``iter_limit`` otherwise.
+Time limit: passed as DAQP's ``time_limit`` setting (0 there means none). DAQP reads its clock only every 32 active-set iterations (``src/daqp.c``,
+``iter % 32 == 0``), so a solve of fewer iterations (every PPC problem measured
+needs 1-20) is never stopped; its clock starts inside ``daqp_solve``, so the
+``update`` (refactorisation of a new ``P``) and the Python glue are not bounded.
+Measured (daqp 0.11.0): at 1e-9 s a 50-iteration solve stops after 32 with exit
+flag -7; an 18-iteration one converges. ``QPSolution.time_limit_exceeded`` reports
+every overrun (see :mod:`solvers.base`).
+
+Failures: ``daqp.Model`` reports everything through exit flags (no exception is
+caught here). ``x`` is None for every status but ``"solved"``: DAQP computes the
+primal point only on success and otherwise returns its buffer unchanged (the
+previous solve's point).
 """
 from __future__ import annotations
 
@@ -42,11 +51,13 @@ _WARM_TOL = 1e-9
 
 class _Workspace:
     __slots__ = ("model", "ms", "P", "A", "f", "bu", "bl", "bu_rows", "bl_rows",
-                 "bu_box", "bl_box", "P_bytes", "A_bytes", "zeros_sense", "ready", "settings")
+                 "bu_box", "bl_box", "P_bytes", "A_bytes", "zeros_sense", "ready", "settings",
+                 "time_limit")
 
     def __init__(self, ms: int):
         self.ms = ms
         self.ready = False
+        self.time_limit = 0.0  # DAQP's setting: 0 = no limit
 
 
 class DAQPBackend(Backend):
@@ -110,7 +121,7 @@ class DAQPBackend(Backend):
 
     def _setup(self, ws: _Workspace) -> None:
         flag, _ = ws.model.setup(ws.P, ws.f, ws.A, ws.bu, ws.bl)
-        ws.model.settings = ws.settings
+        ws.model.settings = {**ws.settings, "time_limit": ws.time_limit}
         ws.ready = flag >= 0
 
     @staticmethod
@@ -145,6 +156,11 @@ class DAQPBackend(Backend):
     def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
         model = ws.model
+        limit = 0.0 if time_limit_s is None else float(time_limit_s)
+        if limit != ws.time_limit:
+            ws.time_limit = limit
+            if ws.ready:
+                model.settings = {"time_limit": limit}
         update: dict[str, Any] = {}
         # Refreshing P or A refactorises (the dominant cost at n = 49): only do it
         # when the bytes changed. tobytes() is ~10x cheaper than (a == b).all() here.
@@ -197,7 +213,7 @@ class DAQPBackend(Backend):
         extras = {"exitflag": flag}
         if restarted:
             extras["cold_restart"] = True
-        if status not in ("solved", "max_iter", "time_limit"):
+        if status != "solved":
             return QPSolution(status, None, iterations=info["iterations"], extras=extras)
         return QPSolution(
             status, x, y=lam[ms:], z=lam[:ms] if ms else None, objective=fval,

@@ -31,6 +31,11 @@ factorise the KKT system (``OSQP_NONCVX_ERROR``: ``P`` not positive semidefinite
 workspace is marked failed and rebuilt on the next solve). Every other
 ``OSQPException`` (data or settings validation: a bug here or a bad ``settings``
 entry) raises. A failed data update likewise gives ``"error"`` and a rebuild.
+
+Time limit: OSQP's ``time_limit`` setting, checked once per ADMM iteration
+before the termination test. OSQP's clock includes its own ``update`` time and,
+on the first solve after ``setup``, its setup time; the NumPy polish after ADMM
+is not bounded by it.
 """
 from __future__ import annotations
 

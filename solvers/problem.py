@@ -151,8 +151,9 @@ class QPSolution:
         * ``"infeasible"``: the solver proved (or, for ``l > u``, the backend saw)
           that no ``x`` satisfies the constraints.
         * ``"max_iter"``: stopped at its iteration limit without converging.
-        * ``"time_limit"``: stopped by its time limit (or, for a backend that
-          cannot stop itself, converged after the limit had passed).
+        * ``"time_limit"``: stopped by its own time limit without a solution (a
+          solve that converged but took longer than the limit is ``"solved"``
+          with ``time_limit_exceeded``).
         * ``"numerical_error"``: numerical trouble: an inaccurate or non-finite
           result, cycling, a solver that reported success without a point, or
           CVXPY's ``SolverError`` (Clarabel: numerical error, insufficient
@@ -179,6 +180,9 @@ class QPSolution:
         Wall time of the solve call (``time.perf_counter``), Python glue included.
     setup_time_s : float
         Wall time spent building or updating the backend workspace.
+    time_limit_exceeded : bool
+        A time limit was in force and the per-solve phase (update + solve + glue,
+        not the one-off workspace build) took longer than it, whatever the status.
     backend : str
     extras : dict
         Backend-specific raw information (raw status code, message, the
@@ -195,6 +199,7 @@ class QPSolution:
     setup_time_s: float = 0.0
     backend: str = ""
     extras: dict[str, Any] = field(default_factory=dict)
+    time_limit_exceeded: bool = False
 
     @property
     def found(self) -> bool:

@@ -200,9 +200,14 @@ def test_qp_cost_is_never_above_the_safe_fallback(seed):
     cfg, chunk, dp, v, a, tcp, J = constrained_case(rng)
     chunk[:, :3] = dp                                        # constant chunk
     qp = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=cfg)
-    fb_cfg = PPCConfig(**{**cfg.__dict__, "solver_time_limit_s": 1e-9})
+    if "osqp" not in BACKENDS:
+        pytest.fail("this test reaches the fallback through OSQP's time limit; osqp is not installed")
+    # The safe fallback, reached the way a real-time caller meets it: OSQP reads its clock
+    # every ADMM iteration, so at 1e-9 s it stops without a solution ("time_limit").
+    # (DAQP would keep a converged solution and only flag the overrun.)
+    fb_cfg = PPCConfig(**{**cfg.__dict__, "backend": "osqp", "solver_time_limit_s": 1e-9})
     fb = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=fb_cfg)
-    assert fb.mode_used == "fallback"
+    assert fb.mode_used == "fallback" and fb.solver_status == "time_limit", fb.fallback_reason
     if qp.k_exec != fb.k_exec:
         return                                               # different windows: costs not comparable
     lam = cfg.lam

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import solvers
-from qp_factory import active_qp, infeasible_qp
+from qp_factory import active_qp, feasible_qp, infeasible_qp
 
 _AVAILABLE = solvers.available()
 
@@ -208,19 +208,85 @@ def test_cvxpy_optimal_without_x_is_numerical_error(monkeypatch):
     assert sol.x is None and not sol.found
 
 
-def test_tiny_time_limit_reports_time_limit(case, backend):
+# --------------------------------------------------------------------------------------
+# Time limits: passed to the solver where it takes one; a converged solution is kept.
+
+#: What a 1e-9 s limit gives on ``active_qp(rng(0), 8)``. OSQP and Clarabel read their
+#: clock every iteration and stop; DAQP reads it every 32 iterations and this problem
+#: needs 11; the CasADi daqp and qpOASES plugins take no limit.
+TINY_LIMIT_STATUS = {"osqp": "time_limit", "cvxpy": "time_limit"}
+
+
+def test_tiny_time_limit_keeps_a_converged_solution_or_stops(case, backend):
     problem = active_qp(np.random.default_rng(0), 8)
     backend.prepare(problem)
     sol = backend.solve(problem, time_limit_s=1e-9)
-    assert sol.status == "time_limit", sol.extras
-    assert not sol.found
+    assert sol.time_limit_exceeded
+    assert sol.status == TINY_LIMIT_STATUS.get(case.id, "solved"), sol.extras
+    if sol.status == "solved":  # kept, not thrown away, and it is the optimum
+        unlimited = case.make().solve(problem)
+        np.testing.assert_allclose(sol.x, unlimited.x, atol=case.atol, rtol=case.rtol)
+    else:
+        assert not sol.found
     # The limit is per call: without it the same workspace solves normally.
-    assert backend.solve(problem).status == "solved"
+    sol = backend.solve(problem)
+    assert sol.status == "solved" and not sol.time_limit_exceeded
+
+
+def test_generous_time_limit_is_not_exceeded(case, backend):
+    problem = active_qp(np.random.default_rng(0), 8)
+    backend.prepare(problem)
+    sol = backend.solve(problem, time_limit_s=30.0)
+    assert sol.status == "solved" and not sol.time_limit_exceeded
 
 
 def test_time_limit_option_is_the_default_limit(case):
     backend = solvers.backend_class(case.backend)(**case.options, time_limit_s=1e-9)
-    problem = active_qp(np.random.default_rng(1), 3)
+    problem = active_qp(np.random.default_rng(0), 8)
     backend.prepare(problem)
-    assert backend.solve(problem).status == "time_limit"
-    assert backend.solve(problem, time_limit_s=10.0).status == "solved"
+    sol = backend.solve(problem)
+    assert sol.time_limit_exceeded
+    assert sol.status == TINY_LIMIT_STATUS.get(case.id, "solved")
+    sol = backend.solve(problem, time_limit_s=30.0)
+    assert sol.status == "solved" and not sol.time_limit_exceeded
+
+
+@pytest.mark.skipif(not _AVAILABLE["daqp"], reason="needs daqp")
+def test_daqp_receives_the_limit():
+    """A solve of ~170 active-set iterations: DAQP checks its clock at iteration 32
+    and stops with exit flag -7 (DAQP_EXIT_TIMELIMIT); x is not handed out."""
+    problem = feasible_qp(0, 49, 160, 1e3, 0.8)
+    backend = solvers.backend_class("daqp")(reuse_active_set=False)
+    sol = backend.solve(problem, time_limit_s=1e-9)
+    assert sol.status == "time_limit" and sol.extras["exitflag"] == -7
+    assert sol.iterations == 32 and sol.x is None
+    sol = backend.solve(problem, time_limit_s=30.0)
+    assert sol.status == "solved" and sol.iterations > 32
+
+
+@pytest.mark.skipif(not _AVAILABLE["casadi"], reason="needs casadi")
+def test_casadi_highs_receives_the_limit():
+    """HiGHS is the CasADi plugin that takes a limit; it is a build option, so a new
+    limit rebuilds the solver (counted in setup_count)."""
+    problem = active_qp(np.random.default_rng(1), 3)
+    backend = solvers.backend_class("casadi")(plugin="highs")
+    assert backend.solve(problem).status == "solved"
+    sol = backend.solve(problem, time_limit_s=1e-9)
+    assert sol.status == "time_limit", sol.extras
+    assert sol.extras["return_status"] == "Time limit reached" and sol.x is None
+    assert backend.setup_count == 2
+    sol = backend.solve(problem, time_limit_s=30.0)
+    assert sol.status == "solved"
+    np.testing.assert_allclose(sol.x, solvers.backend_class("daqp")().solve(problem).x,
+                               atol=1e-7)
+    backend.solve(problem, time_limit_s=30.0)
+    assert backend.setup_count == 3  # same limit again: no rebuild
+
+
+@pytest.mark.parametrize("limit", [0.0, -1e-3, float("nan"), "1 ms"])
+def test_a_limit_that_is_not_a_positive_number_raises(case, backend, limit):
+    problem = active_qp(np.random.default_rng(0), 2)
+    with pytest.raises(ValueError, match="time_limit_s: expected a positive number"):
+        backend.solve(problem, time_limit_s=limit)
+    with pytest.raises(ValueError, match="time_limit_s: expected a positive number"):
+        solvers.backend_class(case.backend)(**case.options, time_limit_s=limit)
