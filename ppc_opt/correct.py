@@ -2,36 +2,42 @@
 
 ::
 
-    ppc_opt.correct(chunk, v, *, mode="closed", accel=None, dp=None, tcp=None, q=None,
+    ppc_opt.correct(chunk, v, *, mode="closed", accel=None, dp=None, tcp=None,
                     jacobian=None, config=None) -> Correction
 
 Modes (one cost, SPEC §2):
 
 * ``"closed"`` -- the closed form (unconstrained optimum; alpha clamped to
-  ``[1, T/K]``). Enforces no other constraint.
-* ``"qp"`` -- the constrained QP of SPEC §5 with ``config.backend``; on any solver
-  failure the safe fallback (the closed form projected onto the box constraints).
+  ``[1, T/K]``). Enforces no other constraint and reports none.
+* ``"qp"`` -- the constrained QP of SPEC §5 with ``config.backend``. A status the
+  solver legitimately reports (not solved: infeasible, an iteration or time limit,
+  numerical trouble) gives the safe fallback (the closed form projected onto the box
+  constraints, ``fallback_reason`` says why); a malformed problem or a programming
+  error raises.
 * ``"auto"`` -- the closed form when the chunk it produces satisfies every enabled
   constraint (it is then the exact QP optimum: the constraints are not active),
   otherwise the QP.
 
 Decisions (docs/api.md): constraints hold on the *returned* chunk (the warped real
-chunk); the QP is solved over the window the closed form picks and the result is cut
-to ``K_exec`` of the QP's alpha when that is shorter; zero target motion returns the
-input rows bit for bit in every mode.
+chunk); ``(alpha, K_exec)`` is a consistent pair in every mode (docs/derivation.md
+"Consistent window"); zero target motion returns the input rows bit for bit in every
+mode. The stateful :class:`ppc_opt.PPC` calls :func:`_correct`, which adds the
+wrapper's plumbing (path weight, window cap, alpha filter, latency lead, its own
+backend instance).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
 from time import perf_counter
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Literal
 
 import numpy as np
 
-from ppc_opt.closed_form import DP_EPS_M, k_exec, solve_closed, solve_closed_batch
+from ppc_opt.closed_form import DP_EPS_M, ClosedForm, k_exec, solve_closed, solve_closed_batch
 from ppc_opt.config import PPCConfig
 from ppc_opt.errors import PPCInputError
+from ppc_opt.records import keyword_factory
 from ppc_opt.problem import (
     ACTIVE_TOL,
     FEAS_TOL,
@@ -51,7 +57,6 @@ from ppc_opt.validation import (
     check_jacobian,
     check_lam,
     check_lead,
-    check_q,
     check_solver,
     check_vec3,
     context,
@@ -114,8 +119,6 @@ class Correction:
         lets a caller with a real-time budget see the overrun. Never a fallback.
     bypass_reason : str or None
         Why the chunk was passed through unchanged (``identity`` callers: gates).
-    q : array or None
-        The joint state given by the caller, recorded as is.
     """
 
     chunk: np.ndarray
@@ -133,7 +136,6 @@ class Correction:
     time_s: float
     fallback_reason: str | None
     bypass_reason: str | None
-    q: np.ndarray | None = None
     time_limit_exceeded: bool = False
 
 
@@ -163,12 +165,19 @@ class BatchCorrection:
     time_s: float
 
 
+#: ``Correction`` by keyword at the cost of a positional call (ppc_opt.records).
+_new_correction = keyword_factory(Correction)
+
+#: What ``mode`` accepts.
+Mode = Literal["closed", "qp", "auto"]
+
+
 # ---------------------------------------------------------------------------
 # Public API
 
 
 def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: int | None = None,
-             reason: str | None = None, q: np.ndarray | None = None) -> Correction:
+             reason: str | None = None) -> Correction:
     """Pass a chunk through unchanged: its first ``K_exec(alpha=1)`` rows, bit for bit.
 
     Used by the stateful wrapper's gates (SPEC §4) and by :func:`correct` when the
@@ -190,32 +199,27 @@ def identity(chunk: np.ndarray, config: PPCConfig | None = None, *, kexec_cap: i
     if kexec_cap is not None:
         kexec_cap = check_cap(kexec_cap)
     dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K
-    return _identity(chunk, ctx, kexec_cap, dp, np.zeros(3), reason, q, t0)
+    return _identity(chunk, ctx, kexec_cap, dp, np.zeros(3), reason, t0)
 
 
-def _identity(chunk, ctx, kexec_cap, dp, residual, reason, q, t0, enabled=_EMPTY, status="ok",
-              why=None) -> Correction:
+def _identity(chunk, ctx, kexec_cap, dp, residual, reason, t0, enabled=_EMPTY) -> Correction:
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
-    return Correction(chunk[:n].copy(), 1.0, n, np.zeros((n, 3)), residual, dp, "identity", enabled, _EMPTY,
-                      status, None, 0, perf_counter() - t0, why, reason, q)
+    return _new_correction(
+        chunk=chunk[:n].copy(), alpha=1.0, k_exec=n, deltas=np.zeros((n, 3)), residual=residual, dp=dp,
+        mode_used="identity", enabled_constraints=enabled, active_constraints=_EMPTY, status="ok",
+        solver_status=None, iterations=0, time_s=perf_counter() - t0, fallback_reason=None, bypass_reason=reason)
 
 
 def correct(
     chunk: np.ndarray,
     v: np.ndarray,
     *,
-    mode: str = "closed",
+    mode: Mode = "closed",
     accel: np.ndarray | None = None,
     dp: np.ndarray | None = None,
     tcp: np.ndarray | None = None,
-    q: np.ndarray | None = None,
     jacobian: np.ndarray | None = None,
     config: PPCConfig | None = None,
-    lam: float | None = None,
-    kexec_cap: int | None = None,
-    alpha_filter: Callable[[float], float] | None = None,
-    lead_steps: float = 0.0,
-    solver: Backend | None = None,
 ) -> Correction:
     """Correct one action chunk for a moving target (SPEC §1-§5).
 
@@ -227,20 +231,85 @@ def correct(
     v : (3,) array
         Target displacement per env step (m/step); capped to ``v_max_mps*dt_s``.
     mode : {"closed", "qp", "auto"}
+        See the module docstring.
     accel : (3,) array, optional
         Target acceleration (m/step^2); used unless ``config.second_order == "off"``.
     dp : (3,) array, optional
         Realised per-step TCP displacement (m/step); None: mean of the chunk's first
         ``K`` xyz rows.
     tcp : (3,) array, optional
-        Current TCP position (m, world frame); enables/feeds ``workspace``.
-    q : array, optional
-        Joint state (rad); recorded in the result.
+        Current TCP position (m, world frame). Giving it switches the ``workspace``
+        constraint on (qp/auto, default constraints): every cumulative waypoint
+        ``tcp + sum u`` stays in the workspace box.
     jacobian : (3, n_joints) array, optional
-        Position Jacobian at ``q`` (m/rad); enables/feeds ``joint_velocity``.
+        TCP position Jacobian ``J_pos`` at the current joint state (m/rad, e.g. from
+        Pinocchio; ``ppc_opt`` knows no robot). Giving it switches the
+        ``joint_velocity`` constraint on (qp/auto, default constraints):
+        ``|pinv(J_pos) u_k| <= qdot_max * dt`` per step. It is the only way in for
+        that constraint; ``ppc_opt`` takes no joint state.
     config : PPCConfig, optional
+        Paper defaults when None.
+
+    Returns
+    -------
+    Correction
+        ``enabled_constraints`` lists what this call enforced, ``active_constraints``
+        those at their bound on the returned chunk.
+
+    Raises
+    ------
+    PPCInputError
+        Naming the argument, for any invalid input or config.
+    solvers.InvalidProblemError, and any other exception from the backend
+        A malformed QP or a programming error (never turned into a fallback).
+
+    Notes
+    -----
+    Which constraints a call enables (``config.constraints == "default"``):
+
+    ========== ======================================================================
+    mode       enabled
+    ========== ======================================================================
+    closed     ``pace_floor``, ``chunk_budget``: the closed form clamps alpha to
+               ``[1, T/K]`` and applies nothing else, whatever ``tcp`` /
+               ``jacobian`` say (they are validated, not used).
+    qp, auto   ``pace_floor``, ``chunk_budget``, ``vmax`` always (they need no data);
+               ``workspace`` when ``tcp`` is given (it needs the start point);
+               ``joint_velocity`` when ``jacobian`` is given (it needs the map from
+               TCP steps to joint increments).
+    ========== ======================================================================
+
+    An explicit ``config.constraints`` tuple enables exactly those names in qp/auto
+    and then requires the data they need (``PPCInputError`` naming ``tcp`` or
+    ``jacobian`` otherwise).
+    """
+    return _correct(chunk, v, mode=mode, accel=accel, dp=dp, tcp=tcp, jacobian=jacobian, config=config)
+
+
+def _correct(
+    chunk: np.ndarray,
+    v: np.ndarray,
+    *,
+    mode: Mode = "closed",
+    accel: np.ndarray | None = None,
+    dp: np.ndarray | None = None,
+    tcp: np.ndarray | None = None,
+    jacobian: np.ndarray | None = None,
+    config: PPCConfig | None = None,
+    lam: float | None = None,
+    kexec_cap: int | None = None,
+    alpha_filter: Callable[[float], float] | None = None,
+    lead_steps: float = 0.0,
+    solver: Backend | None = None,
+) -> Correction:
+    """:func:`correct` plus the stateful wrapper's plumbing (called by :class:`ppc_opt.PPC`).
+
+    Parameters
+    ----------
+    chunk, v, mode, accel, dp, tcp, jacobian, config
+        As :func:`correct`.
     lam : float, optional
-        Path-effort weight overriding ``config.lam`` (the wrapper's ``1/K_kal``).
+        Path-effort weight overriding ``config.lam`` (the wrapper's ``config.lam/K_kal``).
     kexec_cap : int, optional
         Upper bound on ``K_exec`` (the latch's ``T//4``).
     alpha_filter : callable, optional
@@ -252,17 +321,8 @@ def correct(
         its execution (inference latency, >= 0): the target is led by as much
         (docs/derivation.md). Not defined for ``second_order="paper"``.
     solver : solvers.Backend, optional
-        The QP backend instance to use (a :class:`~ppc_opt.PPC` passes its own); None:
-        one instance per backend name shared by every call of this function.
-
-    Returns
-    -------
-    Correction
-
-    Raises
-    ------
-    PPCInputError
-        Naming the argument, for any invalid input or config.
+        The QP backend instance (a ``PPC`` passes its own); None: one instance per
+        backend name shared by every call without one.
     """
     t0 = perf_counter()
     cfg = DEFAULT_CONFIG if config is None else config
@@ -297,8 +357,6 @@ def correct(
         tcp = check_vec3("tcp", tcp, "m")
     if jacobian is not None:
         jacobian = check_jacobian(jacobian, cfg)
-    if q is not None:
-        q = check_q(q)
     names = resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
     if mode != "closed":
         solver = backend(cfg.backend) if solver is None else check_solver(solver, cfg)
@@ -307,15 +365,14 @@ def correct(
         v = v * (ctx.vcap / math.sqrt(nv2))
     if accel is None and nv2 == 0.0:
         if mode == "closed":
-            return _identity(chunk, ctx, kexec_cap, dp, v, None, q, t0, names)
-        return _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solver)
+            return _identity(chunk, ctx, kexec_cap, dp, v, None, t0, names)
+        return _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver)
 
     cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter,
                       lead_steps=lead_steps)
     if mode == "closed":
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
-        return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names,
-                          _clamps_active(cf, ctx, dp), "ok", None, 0, perf_counter() - t0, None, None, q)
+        return _closed(out, cf, dp, names, _clamps_active(cf, ctx), t0)
 
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
     norm = vmax_norm(solver)
@@ -323,17 +380,26 @@ def correct(
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
         margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
         if not margins or max(margins.values()) <= FEAS_TOL:
-            active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx, dp)
-            return Correction(out, cf.alpha, cf.n, cf.deltas, cf.residual, dp, "closed", names, active,
-                              "ok", None, 0, perf_counter() - t0, None, None, q)
-    return _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf,
+            active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx)
+            return _closed(out, cf, dp, names, active, t0)
+    return _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_cap, cf,
                      alpha_filter is not None, t0, norm, lead_steps)
 
 
-def _clamps_active(cf, ctx: Context, dp: np.ndarray) -> tuple[str, ...]:
-    if cf.alpha_raw < 1.0:
+def _closed(out: np.ndarray, cf: ClosedForm, dp: np.ndarray, names: tuple[str, ...], active: tuple[str, ...],
+            t0: float) -> Correction:
+    return _new_correction(
+        chunk=out, alpha=cf.alpha, k_exec=cf.n, deltas=cf.deltas, residual=cf.residual, dp=dp, mode_used="closed",
+        enabled_constraints=names, active_constraints=active, status="ok", solver_status=None, iterations=0,
+        time_s=perf_counter() - t0, fallback_reason=None, bypass_reason=None)
+
+
+def _clamps_active(cf: ClosedForm, ctx: Context) -> tuple[str, ...]:
+    """The pace bound the closed form clamped alpha to (``alpha_raw`` outside ``[1, T/K]``
+    and alpha at that bound: a filtered alpha elsewhere is not held by it)."""
+    if cf.alpha_raw < 1.0 and cf.alpha == 1.0:
         return ("pace_floor",)
-    if cf.alpha_raw > ctx.alpha_max:
+    if cf.alpha_raw > ctx.alpha_max and cf.alpha == ctx.alpha_max:
         return ("chunk_budget",)
     return _EMPTY
 
@@ -347,7 +413,7 @@ def _closed_is_qp_optimum(cf, ctx: Context, names: tuple[str, ...]) -> bool:
     return True
 
 
-def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solver) -> Correction:
+def _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver) -> Correction:
     """Zero target motion in qp/auto: the input rows unchanged when they meet every enabled
     constraint (bit for bit); otherwise the closest chunk that does (the QP with alpha = 1
     and the target at rest: its cost is the deviation from the plan), status from the QP."""
@@ -358,15 +424,16 @@ def _static(chunk, ctx, kexec_cap, dp, v, q, t0, names, tcp, jacobian, lam, solv
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
         cf = solve_closed(dp, v, None, ctx.cfg, lam=lam, kexec_cap=kexec_cap)
-        out = _solve_qp(solver, chunk, v, None, dp, tcp, jp, q, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0,
+        out = _solve_qp(solver, chunk, v, None, dp, tcp, jp, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0,
                         norm)
         why = f"input chunk violates {', '.join(bad)}"
         reason = why if out.fallback_reason is None else f"{why}; {out.fallback_reason}"
         return replace(out, fallback_reason=reason)
-    status, why = "ok", None
     active = tuple(k for k, m in margins.items() if -ACTIVE_TOL <= m <= FEAS_TOL)
-    return Correction(chunk[:n].copy(), 1.0, n, np.zeros((n, 3)), v, dp, "identity", names, active, status,
-                      None, 0, perf_counter() - t0, why, None, q)
+    return _new_correction(
+        chunk=chunk[:n].copy(), alpha=1.0, k_exec=n, deltas=np.zeros((n, 3)), residual=v, dp=dp,
+        mode_used="identity", enabled_constraints=names, active_constraints=active, status="ok",
+        solver_status=None, iterations=0, time_s=perf_counter() - t0, fallback_reason=None, bypass_reason=None)
 
 
 # ---------------------------------------------------------------------------
@@ -398,7 +465,7 @@ class _Solves:
         return sol.x
 
 
-def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
+def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
               lead=0.0):
     """SPEC §5 with a consistent window (docs/derivation.md "Consistent window").
 
@@ -417,7 +484,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
                              tcp=tcp, jacobian_pinv=jp, with_cones=cones, lead_steps=lead)
 
     def fail(what: str) -> Correction:
-        return _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, runs.status, runs.iterations,
+        return _fallback(chunk, cf, v, dp, tcp, jp, cfg, ctx, names, runs.status, runs.iterations,
                          f"solver {cfg.backend}{what}: {runs.status}", t0, norm, runs.overrun)
 
     n = cf.n
@@ -433,7 +500,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
             status = "projected"
         deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
         return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
-                       None, q, ctx)
+                       None, ctx)
     x = runs.run(prob)
     if x is None:
         return fail("")
@@ -489,7 +556,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, q, cfg, ctx, names, lam, kex
         status = "projected"
         deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, runs.status, runs.iterations, t0,
-                   None, q, ctx, runs.overrun)
+                   None, ctx, runs.overrun)
 
 
 def _clip_alpha(alpha: float, ctx: Context, names: tuple[str, ...]) -> float:
@@ -508,7 +575,7 @@ def _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm):
     return out, constraint_margins(steps, tcp, jp, cfg, names, vmax_norm=norm)
 
 
-def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iterations, reason, t0, norm,
+def _fallback(chunk, cf, v, dp, tcp, jp, cfg, ctx, names, solver_status, iterations, reason, t0, norm,
               overrun=False):
     """SPEC §5 safe fallback: the closed form projected onto the box constraints."""
     T = ctx.T
@@ -518,11 +585,11 @@ def _fallback(chunk, cf, v, dp, tcp, jp, q, cfg, ctx, names, solver_status, iter
     out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
     deltas = out[:, :3] - warp_xyz(chunk[:T, :3], alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "fallback", names, margins, "fallback", solver_status,
-                   iterations, t0, reason, q, ctx, overrun)
+                   iterations, t0, reason, ctx, overrun)
 
 
 def _finish(out, alpha, n, deltas, v, dp, mode_used, names, margins, status, solver_status, iterations, t0,
-            reason, q, ctx, overrun=False) -> Correction:
+            reason, ctx, overrun=False) -> Correction:
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
         status = "unsatisfiable"
@@ -537,8 +604,11 @@ def _finish(out, alpha, n, deltas, v, dp, mode_used, names, margins, status, sol
         active.append("chunk_budget")
     t = alpha - 1.0 if pace_on else 0.0
     residual = v - t * dp
-    return Correction(out, float(alpha), int(n), deltas, residual, dp, mode_used, names, tuple(active), status,
-                      solver_status, int(iterations), perf_counter() - t0, reason, None, q, overrun)
+    return _new_correction(
+        chunk=out, alpha=float(alpha), k_exec=int(n), deltas=deltas, residual=residual, dp=dp, mode_used=mode_used,
+        enabled_constraints=names, active_constraints=tuple(active), status=status, solver_status=solver_status,
+        iterations=int(iterations), time_s=perf_counter() - t0, fallback_reason=reason, bypass_reason=None,
+        time_limit_exceeded=overrun)
 
 
 # ---------------------------------------------------------------------------
@@ -613,4 +683,5 @@ def correct_batch(
         alpha[static] = 1.0
         deltas[static] = 0.0
     out = warp_batch(chunks, alpha, n, deltas, T)
-    return BatchCorrection(out, n, alpha, deltas, residual, dp, perf_counter() - t0)
+    return BatchCorrection(chunk=out, k_exec=n, alpha=alpha, deltas=deltas, residual=residual, dp=dp,
+                           time_s=perf_counter() - t0)

@@ -180,13 +180,6 @@ def check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
     return arr
 
 
-def check_q(q: object) -> np.ndarray:
-    arr = _as_float_array("q", q, "a 1-D joint state (rad)")
-    if arr.ndim != 1 or not np.isfinite(arr).all():
-        raise PPCInputError("q", "a finite 1-D joint state (rad)", arr.shape if arr.ndim != 1 else "NaN or inf")
-    return arr
-
-
 def resolve_constraints(ctx: Context, tcp, jacobian) -> tuple[str, ...]:
     if ctx.explicit is None:
         names = ("pace_floor", "chunk_budget", "vmax")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any, Literal
@@ -32,7 +33,7 @@ import numpy as np
 from ppc_opt.confidence import GAIN_FLOOR, AlphaFilter, measurement_variance
 from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction
-from ppc_opt.correct import correct as _correct
+from ppc_opt.correct import _correct
 from ppc_opt.correct import identity as _identity
 from ppc_opt.validation import check_solver, new_backend, validate_config
 from ppc_opt.errors import PPCInputError
@@ -130,6 +131,7 @@ class ResetTrace:
 
 
 TRACE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ResetTrace))
+_new = object.__new__
 
 
 def _vec3(name: str, x: Any, unit: str) -> tuple[np.ndarray, list[float]]:
@@ -273,7 +275,10 @@ class PPC:
             Simulator-reported object linear velocity over the same step as ``v``;
             None outside simulation (the nu gate is then a jump detector).
         q : (n_joints,) array, optional
-            Joint state (passed through).
+            Deprecated and unused: the correction takes no joint state. Pass
+            ``jacobian`` (computed by the caller at its joint state) to enable the
+            joint-velocity constraint. Giving ``q`` warns (``DeprecationWarning``);
+            it will be removed.
         jacobian : (3, n_joints) array, optional
             TCP position Jacobian at ``q`` for the joint-velocity constraint.
         v_var : float
@@ -294,6 +299,10 @@ class PPC:
         """
         t0 = time.perf_counter()
         cfg = self.config
+        if q is not None:
+            warnings.warn("PPC.correct(q=...): q is not used (the correction takes no joint state); pass "
+                          "jacobian= for the joint-velocity constraint. q will be removed.",
+                          DeprecationWarning, stacklevel=2)
         _, vt = _vec3("v", v, "m/step")
         if not (isinstance(v_var, (int, float)) and v_var >= 0.0 and not math.isnan(v_var)):
             raise PPCInputError("v_var", "a per-axis variance >= 0 in (m/step)^2", v_var)
@@ -336,7 +345,7 @@ class PPC:
                 else:
                     # qp/auto: the bare chunk, unless it breaks an enabled constraint
                     # (then the closest chunk that does not; SPEC §5 "never unsafe").
-                    out = _correct(chunk, np.zeros(3), mode=self.mode, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
+                    out = _correct(chunk, np.zeros(3), mode=self.mode, dp=dp, tcp=tcp, jacobian=jacobian,
                                    config=cfg, solver=self.solver)
                     out = replace(out, bypass_reason=gate_reason)
             else:
@@ -355,7 +364,7 @@ class PPC:
                     lam = lam_arg = cfg.lam / max(gain, GAIN_FLOOR)
                     hook = filt.update
                 out = _correct(
-                    chunk, v, mode=self.mode, accel=accel, dp=dp, tcp=tcp, q=q, jacobian=jacobian,
+                    chunk, v, mode=self.mode, accel=accel, dp=dp, tcp=tcp, jacobian=jacobian,
                     config=cfg, lam=lam_arg, kexec_cap=latch.cap if m else None, alpha_filter=hook,
                     lead_steps=lead_steps, solver=self.solver)
                 if not filt.measured:
@@ -369,13 +378,37 @@ class PPC:
             raise
 
         res = out.residual
-        # Positional, in ResetTrace field order: keywords would cost 1.5 us per reset.
-        self.trace.append(ResetTrace(
-            len(self.trace), out.alpha, out.k_exec, out.chunk.shape[0],
-            math.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]), math.sqrt(float(res @ res)),
-            latch.L, latch.C, latch.m, rho, tau, nu, grasp, gate_reason, filt.gain, lam,
-            dp_source, out.mode_used, out.status, out.solver_status, out.iterations, out.time_s,
-            time.perf_counter() - t0, out.bypass_reason, out.fallback_reason, out.time_limit_exceeded))
+        # Every field by name. Attribute stores on a fresh slots instance: a keyword call
+        # of the 27-field class costs ~2.5 us more (CPython packs the keywords into a
+        # dict); test_trace_fields_are_all_set checks that none is left out.
+        tr = _new(ResetTrace)
+        tr.index = len(self.trace)
+        tr.alpha = out.alpha
+        tr.k_exec = out.k_exec
+        tr.n = out.chunk.shape[0]
+        tr.v_norm = math.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2])
+        tr.residual_norm = math.sqrt(float(res @ res))
+        tr.latch_L = latch.L
+        tr.latch_C = latch.C
+        tr.latch_m = latch.m
+        tr.rho = rho
+        tr.tau = tau
+        tr.nu = nu
+        tr.grasp = grasp
+        tr.gate_reason = gate_reason
+        tr.kalman_gain = filt.gain
+        tr.lam = lam
+        tr.dp_source = dp_source
+        tr.mode = out.mode_used
+        tr.status = out.status
+        tr.solver_status = out.solver_status
+        tr.iterations = out.iterations
+        tr.solve_time_s = out.time_s
+        tr.bypass_reason = out.bypass_reason
+        tr.fallback_reason = out.fallback_reason
+        tr.time_limit_exceeded = out.time_limit_exceeded
+        tr.wall_s = time.perf_counter() - t0
+        self.trace.append(tr)
         return out
 
     # ---------------------------------------------------------------- analysis

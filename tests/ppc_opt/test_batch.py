@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ppc_opt.config import PPCConfig
-from ppc_opt.correct import BatchCorrection, correct, correct_batch
+from ppc_opt.correct import BatchCorrection, _correct, correct_batch
 
 
 def batch_inputs(seed: int, B: int = 96, T_policy: int = 18):
@@ -32,7 +32,7 @@ def assert_batch_equals_loop(bc: BatchCorrection, chunks, v, accel, dp=None, **k
     B = chunks.shape[0]
     assert bc.chunk.shape == (B, int(bc.k_exec.max()), 7)
     for b in range(B):
-        c = correct(chunks[b], v[b], accel=None if accel is None else accel[b],
+        c = _correct(chunks[b], v[b], accel=None if accel is None else accel[b],
                     dp=None if dp is None else dp[b], **kw)
         n = c.k_exec
         assert bc.k_exec[b] == n, b

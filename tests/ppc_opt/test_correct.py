@@ -13,9 +13,10 @@ import solvers
 from ppc_opt.closed_form import cosh_profile, k_exec, solve_closed
 from ppc_opt.config import PPCConfig
 from ppc_opt.errors import PPCInputError
-from ppc_opt.correct import Correction, correct, identity
+from ppc_opt.correct import Correction, _correct, correct, identity
 from ppc_opt.problem import FEAS_TOL, check_constraints
 from ppc_opt.warp import warp_chunk
+from test_closed_form import lstsq_optimum
 
 MODES = ("closed", "qp", "auto")
 BACKENDS = solvers.installed()
@@ -126,7 +127,7 @@ def test_antagonistic_motion_clamps_alpha_and_reports_it():
 def test_kexec_cap_and_lam_are_passed_through():
     chunk = policy_chunk(4)
     v = np.array([0.002, 0.003, 0.0])
-    c = correct(chunk, v, kexec_cap=4, lam=0.5)
+    c = _correct(chunk, v, kexec_cap=4, lam=0.5)
     assert c.k_exec == 4 and c.chunk.shape == (4, 7)
     cf = solve_closed(chunk[:2, :3].mean(axis=0), v, None, PPCConfig(), lam=0.5, kexec_cap=4)
     np.testing.assert_array_equal(c.deltas, cf.deltas)
@@ -142,7 +143,7 @@ def test_alpha_filter_is_called_once_and_its_alpha_used(mode):
 
     chunk = policy_chunk(0)
     chunk[:, :3] = [0.01, 0.0, 0.0]
-    c = correct(chunk, np.array([0.004, 0.002, 0.0]), mode=mode, alpha_filter=halve)
+    c = _correct(chunk, np.array([0.004, 0.002, 0.0]), mode=mode, alpha_filter=halve)
     assert len(calls) == 1 and calls[0] == pytest.approx(1.4)
     assert c.alpha == pytest.approx(1.2, rel=1e-12)
 
@@ -154,10 +155,35 @@ def test_identity_is_bit_for_bit_and_records_the_reason():
     assert c.bypass_reason == "grasp" and c.mode_used == "identity" and c.alpha == 1.0
 
 
-def test_q_is_recorded():
-    q = np.array([0.0, 0.22, -1.23, 0.0, 1.01, 0.0])
-    c = correct(policy_chunk(0), np.array([0.001, 0.0, 0.0]), q=q)
-    np.testing.assert_array_equal(c.q, q)
+def test_public_signature_has_only_the_users_arguments():
+    """SPEC §1: correct(chunk, v, *, mode, accel, dp, tcp, jacobian, config); no ignored q,
+    no wrapper plumbing; mode is a Literal."""
+    import inspect
+    import typing
+
+    sig = inspect.signature(correct)
+    assert list(sig.parameters) == ["chunk", "v", "mode", "accel", "dp", "tcp", "jacobian", "config"]
+    assert all(sig.parameters[k].kind is inspect.Parameter.KEYWORD_ONLY for k in list(sig.parameters)[2:])
+    hints = typing.get_type_hints(correct)
+    assert typing.get_args(hints["mode"]) == ("closed", "qp", "auto")
+    with pytest.raises(TypeError, match="q"):
+        correct(policy_chunk(0), np.array([0.001, 0.0, 0.0]), q=np.zeros(6))   # type: ignore[call-arg]
+    for plumbing in ("lam", "kexec_cap", "alpha_filter", "lead_steps", "solver"):
+        assert plumbing not in sig.parameters and plumbing in inspect.signature(_correct).parameters
+
+
+def test_closed_mode_reports_only_the_constraints_it_applies():
+    """tcp and jacobian switch workspace / joint_velocity on in qp/auto only: closed mode
+    clamps alpha and nothing else, and says so, even when its chunk breaks vmax."""
+    chunk, v, tcp = _binding_case()
+    J = np.zeros((3, 6))
+    J[:, :3] = np.eye(3) * 0.3
+    c = correct(chunk, v, mode="closed", tcp=tcp, jacobian=J)
+    assert c.enabled_constraints == ("pace_floor", "chunk_budget") and c.active_constraints == ()
+    assert np.abs(c.chunk[:, :3]).max() > 0.05                      # beyond vmax: not enforced, not claimed
+    q = correct(chunk, v, mode="qp", tcp=tcp, jacobian=J)
+    assert q.enabled_constraints == ("pace_floor", "chunk_budget", "vmax", "workspace", "joint_velocity")
+    assert correct(chunk, v, mode="qp").enabled_constraints == ("pace_floor", "chunk_budget", "vmax")
 
 
 #: An iteration limit each backend legitimately reports as ``max_iter`` on a QP whose
@@ -180,7 +206,7 @@ def test_a_solver_outcome_that_is_not_solved_falls_back_safely(backend):
     chunk, v, tcp = _binding_case()
     cfg = PPCConfig(backend=backend, solver_time_limit_s=None)
     solver = solvers.backend_class(backend)(**ITERATION_LIMIT[backend])
-    c = correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solver)
+    c = _correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solver)
     assert (c.mode_used, c.status, c.solver_status) == ("fallback", "fallback", "max_iter")
     assert c.fallback_reason == f"solver {backend}: max_iter"
     viol = check_constraints(c.chunk[:, :3], tcp, None, cfg, c.enabled_constraints, alpha=c.alpha)
@@ -191,7 +217,7 @@ def test_a_solver_outcome_that_is_not_solved_falls_back_safely(backend):
     assert (c.alpha, c.k_exec) == (closed.alpha, closed.k_exec)
     assert np.abs(c.chunk[:, :3]).max() == pytest.approx(cfg.v_max_mps * cfg.dt_s, rel=1e-12)
     # The same problem with the default iteration limit is solved: the failure was the limit.
-    ok = correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solvers.backend_class(backend)())
+    ok = _correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solvers.backend_class(backend)())
     assert ok.mode_used == "qp" and ok.status == "ok" and ok.solver_status == "solved"
 
 
@@ -221,7 +247,7 @@ def test_a_malformed_problem_or_a_programming_error_raises(mode, exc):
     chunk, v, tcp = _binding_case()
     cfg = PPCConfig(backend="broken")
     with pytest.raises(type(exc)) as info:
-        correct(chunk, v, mode=mode, tcp=tcp, config=cfg, solver=_BrokenBackend(exc))
+        _correct(chunk, v, mode=mode, tcp=tcp, config=cfg, solver=_BrokenBackend(exc))
     assert info.value is exc
     # closed mode never calls the solver
     assert correct(chunk, v, mode="closed", tcp=tcp, config=cfg).mode_used == "closed"
@@ -285,22 +311,34 @@ def test_channel_ablations_hold_in_every_mode(variant, mode):
         np.testing.assert_allclose(c.deltas, expected, rtol=1e-7, atol=1e-12)
 
 
-@pytest.mark.parametrize("mode", ["qp", "auto"])
-def test_latency_lead_agrees_between_closed_form_and_qp(mode):
+#: (alpha, deltas) tolerance against the least-squares reference: the closed form is
+#: exact arithmetic on the same cost; the QP agrees within the DAQP tolerance.
+LEAD_RTOL = {"closed": 1e-12, "auto": 1e-12, "qp": 1e-6}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_latency_lead_equals_the_least_squares_optimum(mode):
+    """Each mode against an independent reference (dense least squares of the SPEC §2
+    cost with the target led by 2 steps), not against each other: ``auto`` returns the
+    closed form here (no constraint active), so comparing it with ``closed`` could not
+    fail."""
     chunk = policy_chunk(3)
     v = np.array([0.002, 0.0015, 0.0])
-    closed = correct(chunk, v, mode="closed", lead_steps=2.0)
-    other = correct(chunk, v, mode=mode, lead_steps=2.0)
-    no_lead = correct(chunk, v, mode="closed")
-    assert closed.alpha > no_lead.alpha
-    assert other.alpha == pytest.approx(closed.alpha, rel=1e-6)
-    np.testing.assert_allclose(other.deltas, closed.deltas, rtol=1e-6, atol=1e-10)
+    c = _correct(chunk, v, mode=mode, lead_steps=2.0)
+    assert c.mode_used == ("qp" if mode == "qp" else "closed") and c.status == "ok"
+    dp = chunk[:2, :3].mean(axis=0)
+    t_ref, d_ref = lstsq_optimum(dp, v, None, c.k_exec, 1.0, lead=2.0)
+    assert 0.0 < t_ref < 7.0 and c.k_exec == k_exec(1.0 + t_ref, 16, 2, 10)   # unclamped, consistent
+    rtol = LEAD_RTOL[mode]
+    assert c.alpha == pytest.approx(1.0 + t_ref, rel=rtol)
+    np.testing.assert_allclose(c.deltas, d_ref, rtol=rtol, atol=rtol * np.abs(d_ref).max())
+    assert c.alpha > correct(chunk, v, mode=mode).alpha                        # the lead paces up
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), "two"])
 def test_bad_lead_is_refused(bad):
     with pytest.raises(PPCInputError, match="lead_steps"):
-        correct(policy_chunk(1), np.array([0.001, 0.0, 0.0]), lead_steps=bad)
+        _correct(policy_chunk(1), np.array([0.001, 0.0, 0.0]), lead_steps=bad)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -311,8 +349,8 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
     chunk, v, tcp = _binding_case()
     tight = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
     free = PPCConfig(backend=backend, solver_time_limit_s=None)
-    c = correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
-    ref = correct(chunk, v, mode="qp", tcp=tcp, config=free, solver=solvers.backend_class(backend)())
+    c = _correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
+    ref = _correct(chunk, v, mode="qp", tcp=tcp, config=free, solver=solvers.backend_class(backend)())
     assert ref.status == "ok" and not ref.time_limit_exceeded
     if c.solver_status == "solved":
         assert c.time_limit_exceeded and c.mode_used == "qp" and c.status == "ok"
@@ -358,7 +396,7 @@ def test_alpha_and_window_are_a_consistent_pair_in_every_mode(seed, mode, near_f
     x = 0.4 - rng.uniform(0.0, 0.1) if near_face else 0.0
     tcp = np.array([x, rng.uniform(-0.3, 0.3), rng.uniform(0.05, 0.25)])
     cap = int(rng.choice([4, 16]))
-    c = correct(chunk, v, mode=mode, accel=a, tcp=tcp, config=PPCConfig(), kexec_cap=cap if cap < 16 else None,
+    c = _correct(chunk, v, mode=mode, accel=a, tcp=tcp, config=PPCConfig(), kexec_cap=cap if cap < 16 else None,
                  lead_steps=lead)
     assert c.k_exec == k_exec(c.alpha, 16, 2, 10, cap if cap < 16 else None) == c.chunk.shape[0]
     assert c.status in ("ok", "projected")

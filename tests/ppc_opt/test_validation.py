@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ppc_opt.config import PPCConfig
-from ppc_opt.correct import correct, correct_batch, identity
+from ppc_opt.correct import _correct, correct, correct_batch, identity
 from ppc_opt.errors import PPCError, PPCInputError
 
 GOOD_CHUNK = np.tile([0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (16, 1))
@@ -41,8 +41,6 @@ BAD_CALLS = [
     ("jacobian", dict(jacobian=np.zeros((6, 3)))),                  # transposed
     ("jacobian", dict(jacobian=np.zeros((3, 7)))),                  # != len(qdot_max_radps)
     ("jacobian", dict(jacobian=np.full((3, 6), np.nan))),
-    ("q", dict(q=np.zeros((2, 3)))),
-    ("q", dict(q=np.array([0.0, np.nan]))),
     ("mode", dict(mode="fast")),
     ("mode", dict(mode=None)),
     ("lam", dict(lam=0.0)),
@@ -79,8 +77,10 @@ BAD_CALLS = [
 def test_bad_input_names_the_argument(argument, overrides):
     kwargs = dict(chunk=GOOD_CHUNK, v=GOOD_V)
     kwargs.update(overrides)
+    # lam / kexec_cap are the wrapper's plumbing: only the private _correct takes them
+    fn = _correct if {"lam", "kexec_cap"} & set(overrides) else correct
     with pytest.raises(PPCInputError) as info:
-        correct(kwargs.pop("chunk"), kwargs.pop("v"), **kwargs)
+        fn(kwargs.pop("chunk"), kwargs.pop("v"), **kwargs)
     err = info.value
     assert err.argument == argument
     assert str(err).startswith(f"{argument}: expected ")

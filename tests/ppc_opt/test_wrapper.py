@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 import ppc_opt
 from ppc_opt import PPC, PPCConfig, ResetTrace
+from ppc_opt.correct import _correct
 from ppc_opt.errors import PPCInputError
 from ppc_opt.wrapper import TRACE_FIELDS
 
@@ -134,7 +135,7 @@ def test_oracle_source_equals_the_stateless_operator(mode):
             continue
         assert tr.kalman_gain == 1.0 and tr.lam == CFG.lam
         dp = out.dp if tr.dp_source == "tcp" else None
-        ref = ppc_opt.correct(chunk, v, mode=mode, dp=dp, tcp=tcp, config=cfg,
+        ref = _correct(chunk, v, mode=mode, dp=dp, tcp=tcp, config=cfg,
                               kexec_cap=CFG.T // 4 if tr.latch_m else None)
         assert (out.k_exec, out.mode_used, out.status) == (ref.k_exec, ref.mode_used, ref.status)
         if out.mode_used == "qp":
@@ -281,7 +282,7 @@ def test_noisy_source_shrinks_alpha_and_raises_lambda():
     assert tr.kalman_gain == pytest.approx(0.5, rel=1e-12)        # Q/(Q + R)
     assert tr.lam == pytest.approx(2.0, rel=1e-12)                # lam = 1/K_kal
     assert out.alpha == pytest.approx(1.2, rel=1e-12)             # halfway from the prior 1
-    ref = ppc_opt.correct(chunk, v, mode="closed", lam=2.0,
+    ref = _correct(chunk, v, mode="closed", lam=2.0,
                           alpha_filter=lambda a: 1.0 + 0.5 * (a - 1.0))
     np.testing.assert_allclose(out.chunk, ref.chunk, rtol=0, atol=1e-15)
     # the oracle at the next reset: gain 1, alpha exactly the closed form
@@ -500,3 +501,28 @@ def test_two_ppc_objects_do_not_share_solver_state(mode):
         got_b += _run(b, [xb])
     assert got_a == ref_a
     assert got_b == ref_b
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_trace_fields_are_all_set(mode):
+    """The trace is filled field by field (by name): none may be left unset, in every
+    kind of reset (corrected, static target, bypassed)."""
+    ppc = PPC(CFG, mode=mode)
+    chunk = _fixed_chunk()
+    ppc.correct(chunk, np.array([0.003, 0.001, 0.0]))
+    ppc.correct(chunk, np.zeros(3))
+    ppc.correct(chunk, np.array([0.003, 0.001, 0.0]), holding=True)
+    for tr in ppc.trace:
+        d = dataclasses.asdict(tr)                        # raises for an unset slot
+        assert tuple(d) == TRACE_FIELDS
+    assert [tr.index for tr in ppc.trace] == [0, 1, 2]
+    assert ppc.trace[2].gate_reason is not None and ppc.trace[0].time_limit_exceeded is False
+
+
+def test_q_is_deprecated_and_unused():
+    chunk = _fixed_chunk()
+    v = np.array([0.003, 0.001, 0.0])
+    ref = PPC(CFG, mode="closed").correct(chunk, v)
+    with pytest.warns(DeprecationWarning, match="jacobian"):
+        out = PPC(CFG, mode="closed").correct(chunk, v, q=np.zeros(6))
+    assert out.chunk.tobytes() == ref.chunk.tobytes()
