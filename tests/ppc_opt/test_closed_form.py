@@ -371,9 +371,13 @@ def test_batch_equals_loop(B, seed, second, lam, cap, lead):
         r = cf.solve_closed(dp[b], v[b], None if a is None else a[b], cfg, kexec_cap=cap, lead_steps=lead)
         assert alpha[b] == pytest.approx(r.alpha, rel=1e-12)
         assert n[b] == r.n
-        np.testing.assert_allclose(deltas[b, : r.n], r.deltas, rtol=1e-12, atol=1e-18)
+        # A component that nearly cancels (a sum of terms of the row's size) may differ
+        # in its last bits relative to the row: the absolute tolerance scales with it.
+        np.testing.assert_allclose(deltas[b, : r.n], r.deltas, rtol=1e-12,
+                                   atol=1e-12 * float(np.abs(r.deltas).max(initial=1e-6)))
         assert not deltas[b, r.n:].any()
-        np.testing.assert_allclose(residual[b], r.residual, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(residual[b], r.residual, rtol=1e-12,
+                                   atol=1e-12 * float(np.abs(r.residual).max(initial=1e-6)))
 
 
 def test_lead_is_refused_for_the_paper_variant():

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ppc_opt.closed_form import solve_closed
@@ -106,8 +106,7 @@ def test_unconstrained_optimum_is_the_exact_closed_form(seed, n, lam, second, le
     dp, v, a = random_case(rng, n, second)
     cfg = window_config(n, lam=lam, v_max_mps=100.0)
     cf = solve_closed(dp, v, a, cfg, lead_steps=lead)
-    if not (1.0 < cf.alpha_raw < cfg.T / cfg.K) or cf.n != n:
-        return                                              # clamped: covered by the bound test
+    assume(1.0 < cf.alpha_raw < cfg.T / cfg.K and cf.n == n)   # clamped: covered by the bound test
     prob = build_problem(np.tile(dp, (cfg.T, 1)), dp, v, a, n, cfg, (), lam=lam, lead_steps=lead)
     x = np.linalg.solve(prob.qp.P, -prob.qp.q)
     alpha, deltas = prob.decode(x)

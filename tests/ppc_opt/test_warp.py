@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ppc_opt.closed_form import k_exec
@@ -151,8 +151,7 @@ def test_slope_is_the_alpha_derivative(alpha, seed):
     np.testing.assert_array_equal(base, warp_xyz(xyz, alpha, n))
     h = 1e-7
     k = np.arange(n + 1)
-    if not np.array_equal(np.floor((alpha + h) * k), np.floor(alpha * k)):
-        return                                              # a row boundary within h: one-sided
+    assume(np.array_equal(np.floor((alpha + h) * k), np.floor(alpha * k)))  # no row boundary within h
     fd = (warp_xyz(xyz, alpha + h, n) - base) / h           # piecewise linear: forward difference exact
     np.testing.assert_allclose(slope, fd, rtol=0, atol=1e-8)
     const = np.tile(xyz[0], (16, 1))
