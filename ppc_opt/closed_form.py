@@ -432,7 +432,7 @@ def _paper_deltas(cfg: PPCConfig, dp: np.ndarray, v: np.ndarray, a: np.ndarray |
 @lru_cache(maxsize=64)
 def _tables(T: int, lam: float, kind: str) -> dict[str, np.ndarray]:
     """Zero-padded coefficient tables indexed by window n = 0..T (rows (T+1, T) or (T+1,))."""
-    tab = {k: np.zeros((T + 1, T)) for k in ("prof", "g1", "g2", "g0")}
+    tab: dict[str, np.ndarray] = {k: np.zeros((T + 1, T)) for k in ("prof", "g1", "g2", "g0")}
     tab.update({k: np.zeros(T + 1) for k in ("kappa", "mu")})
     for n in range(1, T + 1):
         wc = window_coefficients(n, lam)

@@ -374,7 +374,8 @@ def _correct(
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
         return _closed(out, cf, dp, names, _clamps_active(cf, ctx), t0)
 
-    jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
+    assert solver is not None                                    # set above for qp / auto
+    jp = pinv_position_jacobian(jacobian) if jacobian is not None and "joint_velocity" in names else None
     norm = vmax_norm(solver)
     if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)

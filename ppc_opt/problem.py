@@ -343,6 +343,7 @@ def build_problem(
             u[sw] = (np.asarray(cfg.workspace_hi_m) - way).reshape(-1)
         if rows.joint.stop > rows.joint.start:
             Jp = jacobian_pinv
+            assert Jp is not None                                       # checked above (nj > 0)
             sj = rows.joint
             lim = np.asarray(cfg.qdot_max_radps, dtype=float) * cfg.dt_s
             A[sj, 0] = (e_rows @ Jp.T).reshape(-1)

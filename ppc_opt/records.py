@@ -62,4 +62,4 @@ def keyword_factory(cls: type[R]) -> Callable[..., R]:
     make = env["make"]
     make.__name__ = make.__qualname__ = f"make_{cls.__name__}"
     make.__doc__ = f"Keyword-only constructor of :class:`{cls.__module__}.{cls.__name__}`."
-    return make  # type: ignore[no-any-return]
+    return make

@@ -49,7 +49,7 @@ def _positive_int(name: str, value: object) -> int:
 
 def _positive_float(name: str, value: object, unit: str) -> float:
     try:
-        f = float(value)
+        f = float(value)  # type: ignore[arg-type]  # anything float() accepts; the rest is refused below
     except (TypeError, ValueError):
         raise PPCInputError(name, f"a finite number > 0 ({unit})", repr(value)) from None
     if not (math.isfinite(f) and f > 0):
@@ -180,7 +180,9 @@ def check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
     return arr
 
 
-def resolve_constraints(ctx: Context, tcp, jacobian) -> tuple[str, ...]:
+def resolve_constraints(ctx: Context, tcp: np.ndarray | None, jacobian: np.ndarray | None) -> tuple[str, ...]:
+    """The constraint names a qp/auto call enables (docs/api.md "Which constraints")."""
+    names: tuple[str, ...]
     if ctx.explicit is None:
         names = ("pace_floor", "chunk_budget", "vmax")
         if tcp is not None:

@@ -245,7 +245,7 @@ class PPC:
     def realised_dp(self) -> np.ndarray | None:
         """``(p[t] - p[t-K]) / K`` (m/step) from the observed TCP; None until K+1 samples."""
         h = self._tcp_hist
-        if len(h) < h.maxlen:
+        if len(h) < self.config.K + 1:
             return None
         new, old, K = h[-1], h[0], self.config.K
         return np.array([(new[0] - old[0]) / K, (new[1] - old[1]) / K, (new[2] - old[2]) / K])
@@ -325,6 +325,7 @@ class PPC:
         ov = None if obj_vel is None else _vec3("obj_vel", obj_vel, "m/s")[1]
         nu, nu_reason = nu_gate(vt, ov, cfg.jump_threshold_m)
         if nu:
+            assert nu_reason is not None                         # nu_gate names why it fired
             gate_reason = nu_reason if gate_reason is None else gate_reason + "+" + nu_reason
 
         latch = self.latch
