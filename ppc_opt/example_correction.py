@@ -1,4 +1,4 @@
-"""``python -m ppc_opt.demo``: one correction of a dynamics-blind chunk, explained in a table.
+"""``python -m ppc_opt.example_correction``: one correction of a dynamics-blind chunk, explained in a table.
 
 A scripted planner looks at the object once and plans a 16-step chunk toward where the
 object *was* (dynamics-blind, the blind spot PPC addresses). The object moves at
@@ -18,7 +18,8 @@ import numpy as np
 from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction, correct
 
-DT_S = 0.05
+#: The control period (s): PPCConfig's, the one definition.
+DT_S = PPCConfig().dt_s
 
 
 def blind_chunk(tcp: np.ndarray, target: np.ndarray, speed_mps: float, T: int = 16) -> np.ndarray:
@@ -79,8 +80,8 @@ def main() -> None:
     from rich.table import Table
 
     console = Console(width=140)
-    console.print("[bold]PPC-Opt demo[/bold]: a dynamics-blind 16-step chunk toward an object moving "
-                  "at 5 cm/s (then 50 cm/s), corrected by ppc_opt.correct\n(dt = 50 ms, K = 2, H_eff = 10, "
+    console.print("[bold]PPC-Opt example correction[/bold]: a dynamics-blind 16-step chunk toward an object moving "
+                  f"at 5 cm/s (then 50 cm/s), corrected by ppc_opt.correct\n(dt = {DT_S * 1e3:g} ms, K = 2, H_eff = 10, "
                   "lambda = 1; qp enforces the workspace box and the 1 m/s per-axis speed bound).")
     for title, speed, obj_speed in (("policy 20 cm/s, object 5 cm/s", 0.20, 0.05),
                                     ("policy 80 cm/s, object 50 cm/s: the 1 m/s bound binds", 0.80, 0.50)):
