@@ -7,6 +7,9 @@ Prints a Markdown table of p50 / p90 / p99 (microseconds per chunk reset) for
 * ``qp/<backend>`` -- the QP with each installed backend, no constraint active,
 * ``qp/daqp (vmax active)`` -- the QP with the vmax box binding (informative),
 * ``batch closed`` -- ``correct_batch`` at batch 1024, per chunk,
+* ``PPC.correct closed`` / ``PPC.correct auto`` -- the stateful wrapper around it
+  (gates, latch, filter, trace record), oracle velocity, no constraint active
+  (informative: the wrapper's own cost is the difference to the rows above),
 
 for execution windows 2, 4, 8, 10, 16, with a met / not-met column against the
 targets of issue 2. Every window uses ``T = 32, K = 2, H_eff = window`` and inputs
@@ -39,8 +42,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import ppc_opt  # noqa: E402
 import solvers  # noqa: E402
-from ppc_opt import PPCConfig, correct, correct_batch  # noqa: E402
+from ppc_opt import PPC, PPCConfig, correct, correct_batch  # noqa: E402
 from ppc_opt.closed_form import solve_closed  # noqa: E402
 
 try:  # optional: also pins BLAS pools already started by other imports
@@ -130,6 +134,7 @@ def main() -> None:
     ap.add_argument("--cvxpy-cases", type=int, default=100)
     ap.add_argument("--batch-repeats", type=int, default=30)
     ap.add_argument("--quick", action="store_true", help="fewer calls (a smoke run)")
+    ap.add_argument("--no-header", action="store_true", help="only the table rows (to interleave runs)")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="wall: perf_counter; cpu: this thread's CPU time (use on a shared, loaded machine)")
     args = ap.parse_args()
@@ -148,15 +153,17 @@ def main() -> None:
             backends.append(b)
         except solvers.SolverError as exc:
             print(f"# skipping backend {b}: {exc}")
-    print(f"# ppc_opt latency, one thread: Python {platform.python_version()}, NumPy {np.__version__}, "
-          f"{platform.machine()} ({platform.processor() or 'cpu'})")
-    print(f"# cases/window {args.cases} x {args.repeats} passes; cvxpy {args.cvxpy_cases}; "
-          f"batch {BATCH} x {args.batch_repeats}; clock {args.clock} "
-          f"(read overhead {CLOCK_OVERHEAD_US:.2f} us, subtracted); load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
-    print()
-    print("| case | window | p1 us | p50 us | p90 us | p99 us | target | met |")
-    print("|---|---:|---:|---:|---:|---:|---|---|")
+    if not args.no_header:
+        print(f"# ppc_opt latency, one thread: Python {platform.python_version()}, NumPy {np.__version__}, "
+              f"{platform.machine()} ({platform.processor() or 'cpu'})")
+        print(f"# cases/window {args.cases} x {args.repeats} passes; cvxpy {args.cvxpy_cases}; "
+              f"batch {BATCH} x {args.batch_repeats}; clock {args.clock} "
+              f"(read overhead {CLOCK_OVERHEAD_US:.2f} us, subtracted); load average "
+              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
+        print(f"# code: {Path(ppc_opt.__file__).parent}")
+        print()
+        print("| case | window | p1 us | p50 us | p90 us | p99 us | target | met |")
+        print("|---|---:|---:|---:|---:|---:|---|---|")
 
     for window in args.windows:
         cfg, cases = make_cases(window, args.cases, seed=window)
@@ -193,6 +200,16 @@ def main() -> None:
                                  None))
             else:
                 rows.append((f"qp/{backend}", t, "reported", None))
+
+        # The stateful wrapper (public API only, so this script also times older code).
+        for ppc_mode in ("closed", "auto"):
+            ppc = PPC(cfg, mode=ppc_mode)
+            ppc.reset_episode()
+
+            def wrapped(c, v, ppc=ppc):
+                ppc.correct(c, v)
+            w = pct(time_calls(wrapped, cases, args.repeats))
+            rows.append((f"PPC.correct {ppc_mode}", w, "reported", None))
 
         # Informative: the vmax box binds (fast target along a fast plan).
         fast = [(c * 3.0, v * 0 + 0.03 * c[0, :3] / np.linalg.norm(c[0, :3])) for c, v in cases[:100]]
