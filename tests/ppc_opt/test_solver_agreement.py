@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from tolerances import default_row
 
 import solvers
 from ppc_opt.closed_form import solve_closed
@@ -14,11 +15,6 @@ from ppc_opt.problem import FEAS_TOL, build_problem, check_constraints, pinv_pos
 
 BACKENDS = solvers.installed()
 QP_ONLY = tuple(b for b in BACKENDS if b != "cvxpy")
-
-#: Agreement with the CVXPY/Clarabel reference when constraints are active:
-#: (absolute tolerance on x in m/step, relative tolerance on the objective). OSQP runs
-#: at its eps 1e-6 with polishing; DAQP and CasADi (DAQP plugin) are exact active-set.
-ACTIVE_TOL = {"daqp": (1e-7, 1e-7), "casadi": (1e-7, 1e-7), "osqp": (1e-5, 1e-5)}
 
 #: A generous time limit: these tests check answers, not speed (the machine is shared).
 TEST_TIME_LIMIT_S = 5.0
@@ -48,8 +44,8 @@ def unconstrained_cases(count: int, seed: int = 0) -> list[dict]:
         dp *= rng.uniform(0.004, 0.015) / np.linalg.norm(dp)
         v = rng.normal(0.0, 0.004, 3)
         a = rng.normal(0.0, 0.0004, 3) if rng.random() < 0.5 else None
-        cfg = _config(n, "daqp")
-        cf = solve_closed(dp, v, a, cfg, lam=lam)
+        cfg = _config(n, "daqp", lam=lam)
+        cf = solve_closed(dp, v, a, cfg)
         steps = cf.alpha * dp + cf.deltas
         if cf.n != n or not (1.001 < cf.alpha_raw < 3.9) or np.abs(steps).max() > 0.04:
             continue
@@ -66,13 +62,10 @@ def _x(alpha, deltas, dp):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_no_active_constraint_every_backend_equals_the_closed_form(backend):
-    configs = {}
     worst = 0.0
     for i, case in enumerate(CASES):
-        n = case["n"]
-        cfg = configs.setdefault(n, _config(n, backend))
-        c = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="qp", config=cfg,
-                    lam=case["lam"])
+        cfg = _config(case["n"], backend, lam=case["lam"])
+        c = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="qp", config=cfg)
         assert c.mode_used == "qp" and c.status == "ok", (i, c.status, c.solver_status, c.fallback_reason)
         cf = case["cf"]
         assert c.k_exec == cf.n
@@ -106,7 +99,7 @@ def test_active_constraints_agree_with_cvxpy(backend):
         pytest.fail("the CVXPY reference backend is not installed")
     ref = solvers.get("cvxpy", use_cones=False)
     solver = solvers.get(backend)
-    x_tol, obj_tol = ACTIVE_TOL[backend]
+    tol = default_row(backend)                              # the one tolerance table
     rng = np.random.default_rng(7)
     compared = 0
     while compared < 60:
@@ -116,15 +109,15 @@ def test_active_constraints_agree_with_cvxpy(backend):
                              tcp=tcp, jacobian_pinv=pinv_position_jacobian(J))
         s_ref = ref.solve(prob.qp, time_limit_s=None)
         s = solver.solve(prob.qp, time_limit_s=None)
-        if s_ref.status != "solved":
-            continue
-        assert s.status == "solved", (backend, s.status)
+        assert s_ref.status == "solved", ("reference", s_ref.status, s_ref.extras)
+        assert s.status == "solved", (backend, s.status, s.extras)
         x_unc = np.linalg.solve(prob.qp.P, -prob.qp.q)
         if np.allclose(s_ref.x, x_unc, atol=1e-7):
             continue                                        # no constraint active: covered above
-        np.testing.assert_allclose(s.x, s_ref.x, rtol=0, atol=x_tol)
+        tol.assert_close(s.x, s_ref.x, f"vs cvxpy, problem {compared}")
         f, f_ref = prob.qp.objective(s.x), prob.qp.objective(s_ref.x)
-        assert abs(f - f_ref) <= obj_tol * max(abs(f_ref), 1e-12)
+        # Relative: PPC objectives are ~1e-2, so the table's atol would be loose here.
+        assert abs(f - f_ref) <= tol.rtol * abs(f_ref), (f, f_ref)
         compared += 1
 
 
@@ -137,7 +130,15 @@ def test_every_returned_chunk_satisfies_every_enabled_constraint(backend, seed):
     cfg = PPCConfig(**{**cfg.__dict__, "backend": backend})
     for mode in ("qp", "auto"):
         c = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode=mode, config=cfg)
-        assert c.status in ("ok", "projected", "fallback"), (c.status, c.fallback_reason)
+        # Every backend solves these feasible QPs: a fallback (the safe answer to a solver
+        # failure) is a failure here, not a pass. Measured: 0 fallbacks and 0 projections
+        # in 300 seeds x 2 modes per backend; "projected" (the QP's chunk re-checked at its
+        # own alpha and projected) is still a solved QP.
+        assert c.status in ("ok", "projected"), (c.status, c.solver_status, c.fallback_reason)
+        if c.mode_used == "qp":
+            assert c.solver_status == "solved", c.solver_status
+        else:
+            assert mode == "auto" and c.mode_used == "closed", (mode, c.mode_used)
         viol = check_constraints(c.chunk[:, :3], tcp, J, cfg, CONSTRAINT_NAMES, alpha=c.alpha)
         assert max(viol.values()) <= FEAS_TOL, viol
         assert c.enabled_constraints == CONSTRAINT_NAMES
@@ -152,12 +153,10 @@ def test_every_returned_chunk_satisfies_every_enabled_constraint(backend, seed):
 def test_auto_is_closed_when_feasible_and_the_qp_when_not(backend):
     rng = np.random.default_rng(11)
     case = CASES[0]
-    cfg = _config(case["n"], backend)
-    c = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="auto", config=cfg,
-                lam=case["lam"])
+    cfg = _config(case["n"], backend, lam=case["lam"])
+    c = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="auto", config=cfg)
     assert c.mode_used == "closed" and c.solver_status is None
-    ref = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="closed", config=cfg,
-                  lam=case["lam"])
+    ref = correct(case["chunk"], case["v"], accel=case["a"], dp=case["dp"], mode="closed", config=cfg)
     np.testing.assert_array_equal(c.chunk, ref.chunk)
     # Fast target: the closed form breaks vmax, auto solves the QP and equals mode="qp".
     chunk = _chunk(rng, 16, np.array([0.03, 0.0, 0.0]), 0.0)
@@ -208,8 +207,7 @@ def test_qp_cost_is_never_above_the_safe_fallback(seed):
     fb_cfg = PPCConfig(**{**cfg.__dict__, "backend": "osqp", "solver_time_limit_s": 1e-9})
     fb = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=fb_cfg)
     assert fb.mode_used == "fallback" and fb.solver_status == "time_limit", fb.fallback_reason
-    if qp.k_exec != fb.k_exec:
-        return                                               # different windows: costs not comparable
+    assume(qp.k_exec == fb.k_exec)                           # different windows: costs not comparable
     lam = cfg.lam
     v_used = qp.residual + (qp.alpha - 1.0) * dp               # v after the V_max cap
     cost_qp = evaluate_cost(dp, v_used, a, lam, qp.alpha, qp.deltas)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from solvers import QPProblem
+from solvers import QPProblem, QPSolution, backend_class
 
 
 def window_size(w: int) -> tuple[int, int]:
@@ -133,3 +133,95 @@ def degenerate_qp(seed: int, n: int = 7, m: int = 14) -> QPProblem:
     A = random_rows(rng, m, n)
     b = A @ rng.standard_normal(n)
     return QPProblem(random_spd(rng, n, 10.0), rng.standard_normal(n), A, b, b.copy())
+
+
+#: A constraint is taken as active when its multiplier exceeds this (relative to 1 +
+#: the largest) and its slack at the guess is below _ACTIVE_SLACK (O(1) data). Both:
+#: an interior-point guess gives near-active constraints multipliers ~ gap / slack
+#: (measured: 1.8e-9 on a row with slack 2.5e-4).
+_ACTIVE_MULT = 1e-9
+_ACTIVE_SLACK = 1e-8
+#: Slack of the exact solution's verification (O(1) data; LAPACK's error is ~1e-14).
+_KKT_TOL = 1e-10
+
+
+def exact_solution(problem: QPProblem, guess: QPSolution) -> QPSolution:
+    """The exact optimum on the active set that ``guess`` identifies, verified.
+
+    A row or bound whose multiplier in ``guess`` (OSQP convention: > 0 at the upper
+    side) exceeds ``1e-9 (1 + max |multiplier|)`` in magnitude and whose slack at
+    ``guess.x`` on that side is below 1e-8 is taken as active there; the
+    equality-constrained KKT system ``[[P, C'], [C, 0]]`` of those constraints is
+    solved with LAPACK. The result is accepted only if it is a KKT point within
+    1e-10: every row and bound satisfied and every multiplier of the right sign
+    (stationarity holds by construction). So the answer does not inherit the
+    guessing solver's tolerance: it is exact, or the test fails here.
+    """
+    n, m = problem.n, problem.m
+    y = np.zeros(m) if guess.y is None else guess.y
+    z = np.zeros(n) if guess.z is None else guess.z
+    thr = _ACTIVE_MULT * (1.0 + max(np.abs(y).max(initial=0.0), np.abs(z).max(initial=0.0)))
+    eye = np.eye(n)
+    lb = np.full(n, -np.inf) if problem.lb is None else problem.lb
+    ub = np.full(n, np.inf) if problem.ub is None else problem.ub
+    ax, x0 = problem.A @ guess.x, guess.x
+    # (matrix rows, right-hand sides, which constraints, sign the multiplier must have)
+    groups = [
+        (problem.A, problem.u, (y > thr) & (problem.u - ax <= _ACTIVE_SLACK), +1),
+        (problem.A, problem.l, (y < -thr) & (ax - problem.l <= _ACTIVE_SLACK), -1),
+        (eye, ub, (z > thr) & (ub - x0 <= _ACTIVE_SLACK), +1),
+        (eye, lb, (z < -thr) & (x0 - lb <= _ACTIVE_SLACK), -1),
+    ]
+    C = np.vstack([M[sel] for M, _, sel, _ in groups])
+    d = np.concatenate([b[sel] for _, b, sel, _ in groups])
+    k = C.shape[0]
+    K = np.block([[problem.P, C.T], [C, np.zeros((k, k))]])
+    sol = np.linalg.solve(K, np.concatenate([-problem.q, d]))
+    x, lam = sol[:n], sol[n:]
+    y_exact, z_exact = np.zeros(m), np.zeros(n)
+    start = 0
+    for i, (_, _, sel, sign) in enumerate(groups):
+        count = int(sel.sum())
+        part = lam[start:start + count]
+        start += count
+        assert np.all(sign * part >= -_KKT_TOL), f"active-set guess: a multiplier of the wrong sign ({part})"
+        (y_exact if i < 2 else z_exact)[sel] = part
+    ax = problem.A @ x
+    viol = max(np.max(ax - problem.u, initial=0.0), np.max(problem.l - ax, initial=0.0),
+               np.max(x - ub, initial=0.0), np.max(lb - x, initial=0.0))
+    assert viol <= _KKT_TOL, f"active-set guess: the exact KKT point violates a constraint by {viol:.2e}"
+    return QPSolution("solved", x, y=y_exact, z=None if problem.lb is None and problem.ub is None
+                      else z_exact, objective=problem.objective(x), backend="exact")
+
+
+def equality_optimum(problem: QPProblem) -> np.ndarray:
+    """Exact optimum of a problem whose rows are all equalities (``l == u``) and that has
+    no bounds, rank-deficient rows allowed: ``x = x_p + N w`` over the null space ``N``
+    of ``A`` (SVD), ``w`` from the reduced system ``N'PN w = -N'(P x_p + q)``."""
+    assert np.array_equal(problem.l, problem.u) and problem.lb is None and problem.ub is None
+    x_p = np.linalg.lstsq(problem.A, problem.l, rcond=None)[0]
+    _, s, Vt = np.linalg.svd(problem.A)
+    rank = int(np.sum(s > s.max() * max(problem.A.shape) * np.finfo(float).eps))
+    N = Vt[rank:].T
+    if N.shape[1] == 0:
+        return x_p
+    w = np.linalg.solve(N.T @ problem.P @ N, -N.T @ (problem.P @ x_p + problem.q))
+    return x_p + N @ w
+
+
+class ExactReference:
+    """The exact optimum, trusted independently of any backend's tolerance.
+
+    CVXPY/Clarabel at 1e-12 (on the linear rows) only *guesses* the active set; the
+    answer is the KKT solution on that set, solved with LAPACK and accepted only if
+    it verifies (``qp_factory.exact_solution``). So the cvxpy row of the table is
+    compared with an exact solution, not with itself.
+    """
+
+    def __init__(self) -> None:
+        self.guesser = backend_class("cvxpy")(use_cones=False)
+
+    def solve(self, problem: QPProblem) -> QPSolution:
+        guess = self.guesser.solve(problem)
+        assert guess.status == "solved", guess.extras
+        return exact_solution(problem, guess)

@@ -1,4 +1,10 @@
-"""Every backend agrees with the exact optimum / the reference (SPEC §5)."""
+"""Every backend agrees with the exact optimum (SPEC §5).
+
+The reference is exact, not another backend's answer: ``-P^-1 q`` when no
+constraint is active, else the verified KKT solution on the active set
+(``qp_factory.exact_solution``). The CVXPY row is therefore held to the exact
+optimum like every other row, never compared with itself.
+"""
 from __future__ import annotations
 
 import functools
@@ -7,17 +13,9 @@ import numpy as np
 import pytest
 
 import solvers
-from qp_factory import active_qp, inactive_qp, random_spd
+from qp_factory import ExactReference, active_qp, inactive_qp, random_spd
 
 WINDOWS = range(2, 17)
-
-
-def _assert_close(x, x_ref, atol, rtol, what):
-    err = np.abs(x - x_ref)
-    bound = atol + rtol * np.abs(x_ref)
-    worst = int(np.argmax(err - bound))
-    assert np.all(err <= bound), (
-        f"{what}: |x - x_ref| = {err[worst]:.3e} > {bound[worst]:.3e} at index {worst}")
 
 
 def _assert_feasible(problem, x, tol):
@@ -41,35 +39,36 @@ PER_WINDOW = 2
 
 
 @functools.lru_cache(maxsize=None)
-def _reference_solutions(w: int):
-    """Seeded problems of window ``w`` with their reference solutions, solved once
-    per session (the CVXPY reference costs ~0.1 s per new structure)."""
-    reference = solvers.backend_class("cvxpy")(use_cones=False)
+def _exact_solutions(w: int):
+    """Seeded problems of window ``w`` with their exact solutions, computed once per
+    session (the CVXPY guess costs ~0.1 s per new structure)."""
+    reference = ExactReference()
     rng = np.random.default_rng(200 + w)
     out = []
     for _ in range(PER_WINDOW):
         problem = active_qp(rng, w)
-        ref = reference.solve(problem)
-        assert ref.status == "solved"
-        # The reference is itself checked: KKT residuals of its (x, y, z).
-        assert solvers.check_optimality(problem, ref.x, ref.y, ref.z).is_optimal(1e-8)
-        out.append((problem, ref))
+        exact = reference.solve(problem)
+        # The guessing solver is itself checked against the exact point (measured worst
+        # 1.5e-10 over 90 such problems; it is the table's cvxpy row that holds it to 1e-8).
+        guess = reference.guesser.solve(problem)
+        np.testing.assert_allclose(guess.x, exact.x, atol=1e-9, rtol=0)
+        out.append((problem, exact))
     return out
 
 
 @pytest.fixture
 def active_problems(reference):
-    return _reference_solutions
+    return _exact_solutions
 
 
 @pytest.mark.parametrize("w", WINDOWS)
-def test_active_constraints_agree_with_reference(case, backend, active_problems, w):
-    for problem, ref in active_problems(w):
+def test_active_constraints_agree_with_the_exact_optimum(case, backend, active_problems, w):
+    for problem, exact in active_problems(w):
         sol = backend.solve(problem)
         assert sol.status == "solved", sol.extras
-        _assert_close(sol.x, ref.x, case.atol, case.rtol, f"{case.id}, window {w}")
+        case.assert_close(sol.x, exact.x, f"window {w}")
         _assert_feasible(problem, sol.x, case.atol)
-        assert abs(sol.objective - ref.objective) <= case.atol * (1 + abs(ref.objective))
+        assert case.objective_close(sol.objective, exact.objective), (sol.objective, exact.objective)
 
 
 def test_constraints_are_really_active(reference):

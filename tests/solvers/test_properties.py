@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import solvers
-from qp_factory import degenerate_qp, feasible_qp
+from qp_factory import degenerate_qp, equality_optimum, feasible_qp
 
 
 @settings(max_examples=30, deadline=None,
@@ -32,17 +32,24 @@ def test_every_solution_is_feasible(case, seed, w, rows_per_step, log_cond, tigh
         assert np.isfinite(sol.objective)
 
 
+#: What each backend reports on ``degenerate_qp`` (feasible): solved, except CasADi's
+#: daqp plugin, which passes the l == u rows to DAQP as equalities and, with more of
+#: them than variables, returns flag 0 ("SOLVER_RET_UNKNOWN"): measured on 200 of 200
+#: seeds, where native DAQP, OSQP, qpOASES and Clarabel solved all 200.
+DEGENERATE_STATUS = {"casadi-daqp": "numerical_error"}
+
+
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1))
 def test_degenerate_problems_are_solved_or_reported_never_wrong(case, seed):
-    """More consistent equalities than variables. Native DAQP, OSQP, qpOASES and
-    Clarabel solve it; CasADi's daqp plugin passes l == u rows to DAQP as
-    equalities and reports a failure status. Either is safe; a "solved" x that
-    violates the rows is not."""
+    """More consistent equalities than variables (a linearly dependent active set).
+    The status is the one this backend gives, and a solved x is the exact optimum."""
     problem = degenerate_qp(seed)
     sol = case.make().solve(problem)
-    assert sol.status in solvers.STATUSES
+    assert sol.status == DEGENERATE_STATUS.get(case.id, "solved"), sol.extras
     if sol.status == "solved":
         assert solvers.check_optimality(problem, sol.x).primal_residual <= case.atol
+        x_exact = equality_optimum(problem)
+        case.assert_close(sol.x, x_exact, f"seed {seed}")
     else:
-        assert not sol.found
+        assert sol.x is None and not sol.found
