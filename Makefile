@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml scripts/setup.sh scripts/install_system_deps.sh
 	touch $(STAMP)
 
 demo: setup          ## the main job on the embedded default (no downloads, no GPU)
-	$(PY) -m movebench.demo
+	$(PY) -m movebench.cli.quickstart
 
 test: setup          ## the whole test suite
 	$(PY) -m pytest -q

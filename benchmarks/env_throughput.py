@@ -20,9 +20,9 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import movebench  # noqa: F401  (registers the envs)
+import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
 from movebench.envs import ENV_SUFFIXES
-from movebench.kinematics import XArm6Kinematics
+from movebench.robot.kinematics import XArm6Kinematics
 
 
 def _sweep(n: int, dt_s: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Episode throughput of the executors (movebench.executors) on this machine.
+"""Episode throughput of the executors (movebench.evaluation.executors) on this machine.
 
 One scripted-policy run (``--envs`` x ``--trials`` seeds x open_loop, ppc_auto,
 ``--max-steps`` steps) per executor: in this process, a 2-process pool, 2 Ray actors on
@@ -11,7 +11,7 @@ a local Ray instance. Printed per executor:
 - ``ep/s``: steady throughput, ``(n - w) / (t_last - t_w)`` with ``t_w`` the arrival of the
   w-th record (w = workers): the start-up is excluded.
 
-Each record is the same for every executor (tests/movebench/test_executors.py); this
+Each record is the same for every executor (tests/movebench/evaluation/test_executors.py); this
 measures only time.
 
 Run: ``python benchmarks/executor_throughput.py [--trials 3] [--max-steps 200] [--workers 2]``.
@@ -22,8 +22,8 @@ import argparse
 import time
 from contextlib import ExitStack
 
-from movebench.executors import ProcessExecutor, RayExecutor, ray_session
-from movebench.runner import EvalSpec
+from movebench.evaluation.executors import ProcessExecutor, RayExecutor, ray_session
+from movebench.evaluation.spec import EvalSpec
 
 
 def measure(executor, spec: EvalSpec) -> tuple[float, float, float, int]:

@@ -23,11 +23,11 @@ import time
 
 import numpy as np
 
-from movebench.kinematics import XArm6Kinematics
+from movebench.envs.constants import DT_S
+from movebench.robot.kinematics import XArm6Kinematics
 
 REST = np.array([0.0, 0.22, -1.23, 0.0, 1.01, 0.0])
 CHUNK_LENGTHS = (2, 8, 10, 16)
-DT_S = 0.05
 
 
 def timeit_us(fn, reps: int) -> tuple[float, float]:

@@ -17,9 +17,9 @@ import gymnasium as gym
 import numpy as np
 from scipy.stats import beta
 
-import movebench  # noqa: F401  (registers the envs)
+import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
 from movebench.envs import ENV_SUFFIXES
-from movebench.oracle import Oracle, run_episode
+from movebench.experts.oracle import Oracle, run_episode
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:

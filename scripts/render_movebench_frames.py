@@ -16,9 +16,9 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
-import movebench  # noqa: F401
+import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
 from movebench.envs import ENV_SUFFIXES, SPAWN_CENTER_M, SPAWN_HALF_SIZE_M, TABLE_REGION
-from movebench.oracle import Oracle
+from movebench.experts.oracle import Oracle
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img"
 

@@ -1,7 +1,7 @@
 """MoveBench's pick task: one task class, ten motion regimes (SPEC §6, §9).
 
 The ten ``MoveBench-{regime}-v1`` ids differ only in the ``regime`` keyword (see
-``movebench.motion.REGIMES``); they are registered at the bottom of this module.
+``movebench.envs.motion.REGIMES``); they are registered at the bottom of this module.
 """
 
 from __future__ import annotations
@@ -19,28 +19,22 @@ from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from scipy.spatial.transform import Rotation
 from transforms3d.euler import euler2quat
 
-from movebench.kinematics import BASE_POSITION_M
-from movebench.motion import REGIMES, Region, Track, sample_track
-from movebench.objects import OBJECTS, ObjectSpec, build_actor, instruction
-from movebench.robot import REST_QPOS, XARM6_UID
-
-ENV_SUFFIXES: tuple[str, ...] = tuple(REGIMES)
-"""Regime names in the paper's table order (Static, MovingEasy, ..., Teleport)."""
-ENV_IDS: tuple[str, ...] = tuple(f"MoveBench-{s}-v1" for s in ENV_SUFFIXES)
-"""The ten registered environment ids, in the same order."""
+from movebench.envs.constants import ENV_SUFFIXES, MAX_EPISODE_STEPS, TOOL_DOWN_ROTATION
+from movebench.envs.motion import REGIMES, Region, Track, sample_track
+from movebench.envs.objects import OBJECTS, ObjectSpec, build_actor, instruction
+from movebench.robot.agent import REST_QPOS, XARM6_UID
+from movebench.robot.kinematics import BASE_POSITION_M
 
 DEFAULT_ROBOT_UID = XARM6_UID
 """Robot used unless ``robot_uids`` says otherwise ("panda" also works)."""
 ROBOT_BASE_POSITION_M = tuple(BASE_POSITION_M)
 """Robot base in the world frame (m): ManiSkill's table-scene base (-0.615, 0, 0), SPEC §6;
-the same constant Pinocchio's model uses (movebench.kinematics)."""
-MAX_EPISODE_STEPS = 200
-"""Episode cap (control steps, 10 s at 20 Hz), SPEC §6."""
+the same constant Pinocchio's model uses (movebench.robot.kinematics)."""
 LIFT_SUCCESS_M = 0.03
 """Success needs the grasped object >= 30 mm above its initial height (SPEC §6)."""
 
 TABLE_REGION = Region(x_min_m=-0.20, x_max_m=0.02, y_min_m=-0.18, y_max_m=0.18)
-"""Where the object's centre may go (m); it reflects at the edges (movebench.motion).
+"""Where the object's centre may go (m); it reflects at the edges (movebench.envs.motion).
 
 Far corner 0.66 m from the xArm6 base: inside its ~0.75 m top-down reach at table
 height, with margin (docs/movebench.md).
@@ -53,9 +47,6 @@ SPAWN_LEAD_S = 2.5
 PARK_POSITION_M = (3.0, 3.0, 0.5)
 """Where the eight objects not used in an episode wait (far off the table, kinematic)."""
 
-TOOL_DOWN_ROTATION = np.diag([1.0, -1.0, -1.0])
-"""Reference TCP orientation of the proprio axis-angle (world frame): tool axis down,
-jaw closing along world -y; the xArm6 rest pose within its joint noise."""
 _FINGER_REACH_M = 0.10
 """Bound (m) on the distance from the TCP to any finger-pad point (pads: 43 mm off the
 axis, 30 mm above to 10 mm below the TCP, 20 mm wide; docs/robot.md), with margin."""
@@ -64,12 +55,12 @@ axis, 30 mm above to 10 mm below the TCP, 20 mm wide; docs/robot.md), with margi
 class MoveBenchPickEnv(BaseEnv):
     """**Task Description:**
     Pick up one object from the table with the xArm6 while the object moves by the
-    environment's motion regime (``regime``, one of ``movebench.motion.REGIMES``). The
+    environment's motion regime (``regime``, one of ``movebench.envs.motion.REGIMES``). The
     language instruction is ``"Pick up the {name}."`` (``env.unwrapped.instruction``
     and ``info["instruction"]`` after reset).
 
     **Randomizations:**
-    - the object is drawn uniformly from the nine-item pool (``movebench.objects``)
+    - the object is drawn uniformly from the nine-item pool (``movebench.envs.objects``)
     - its yaw is uniform in [-pi, pi); it rests flat on the table
     - its planar position: the point it passes after ``SPAWN_LEAD_S`` (or starts at,
       for Static/Teleport) is uniform in the spawn square centred at

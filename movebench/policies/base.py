@@ -27,8 +27,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-#: Columns of one action row: xyz (m/step), axis-angle (rad/step), gripper.
-ACTION_DIM = 7
+from movebench.robot.action import ACTION_DIM  # noqa: F401  (re-exported: the policy's output width)
 
 
 class PolicyOutputError(ValueError):

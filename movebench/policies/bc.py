@@ -2,8 +2,8 @@
 
 A small state-input model standing in for the fine-tuned foundation policies: it
 reads one :class:`~movebench.policies.base.Snapshot` (no history) and returns a
-``(chunk_size, 7)`` chunk of future actions, trained by :mod:`movebench.train` on the
-oracle demonstrations of :mod:`movebench.demos`.
+``(chunk_size, 7)`` chunk of future actions, trained by :mod:`movebench.policies.training` on the
+oracle demonstrations of :mod:`movebench.experts.demonstrations`.
 
 Model (docs/learned_policy.md has the reasons)
     A conditional VAE over chunks in the way ACT (Zhao et al., 2023) uses one, with
@@ -52,7 +52,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from movebench.envs.pick_moving import TOOL_DOWN_ROTATION
+from movebench.envs.constants import TOOL_DOWN_ROTATION
+from movebench.envs.objects import OBJECTS, instruction
 from movebench.policies.base import ACTION_DIM, STATE_DIM, STATE_LAYOUT, Snapshot, check_chunk
 
 #: ``policy.json``'s ``format`` value this module writes and reads.
@@ -90,7 +91,7 @@ class BCConfig:
         Feed the object's reported velocity (m/s) to the model. Off by default: a
         single-frame policy does not observe target motion (module docstring).
     use_instruction : bool
-        Feed the object identity (one-hot over ``movebench.objects.OBJECTS``, parsed
+        Feed the object identity (one-hot over ``movebench.envs.objects.OBJECTS``, parsed
         from ``Snapshot.instruction``).
     absolute_position : bool
         Also feed the TCP's and the object's absolute xy (m) and the joint positions
@@ -136,19 +137,15 @@ class BCConfig:
 # ------------------------------------------------------------------- features
 
 def _object_names() -> tuple[str, ...]:
-    from movebench.objects import OBJECTS
-
     return tuple(spec.name for spec in OBJECTS)
 
 
 def _instructions() -> dict[str, int]:
-    from movebench.objects import OBJECTS, instruction
-
     return {instruction(spec): i for i, spec in enumerate(OBJECTS)}
 
 
 def object_index_of(instruction: str) -> int:
-    """Index into ``movebench.objects.OBJECTS`` of ``"Pick up the {name}."``.
+    """Index into ``movebench.envs.objects.OBJECTS`` of ``"Pick up the {name}."``.
 
     Raises
     ------
@@ -209,7 +206,7 @@ def features(states: np.ndarray, object_index: np.ndarray | None, config: BCConf
     states : (N, 26) array
         :meth:`Snapshot.state_vector` rows (layout :data:`STATE_LAYOUT`).
     object_index : (N,) int array or None
-        Object identity per row (index into ``movebench.objects.OBJECTS``); needed
+        Object identity per row (index into ``movebench.envs.objects.OBJECTS``); needed
         when ``config.use_instruction``.
     config : BCConfig
 
@@ -224,7 +221,7 @@ def features(states: np.ndarray, object_index: np.ndarray | None, config: BCConf
     rel = s[:, STATE_LAYOUT["obj_rel_tcp_m"]]
     # the proprio axis-angle is Log(R_tcp R_ref^T) (movebench.envs.pick_moving._tcp_axis_angle)
     R = axis_angle_to_matrix(s[:, STATE_LAYOUT["tcp_axis_angle_rad"]])
-    jaw = (R @ TOOL_DOWN_ROTATION)[:, :, 1]  # TCP y axis = jaw closing axis (movebench.oracle)
+    jaw = (R @ TOOL_DOWN_ROTATION)[:, :, 1]  # TCP y axis = jaw closing axis (movebench.experts.oracle)
     jaw_yaw = np.arctan2(jaw[:, 1], jaw[:, 0])
     q = s[:, STATE_LAYOUT["obj_quat_wxyz"]]
     q = q * np.where(q[:, :1] < 0, -1.0, 1.0)  # q and -q are one rotation
@@ -512,7 +509,7 @@ def snapshot_from_obs(obs: Mapping[str, Any], tick: int, instruction: str = "") 
 
     The same mapping (:func:`state_vectors_from_obs`) builds the training inputs
     from recorded demonstrations; it agrees with the runner's
-    :func:`movebench.snapshot.snapshot_from_env` (tested), so a policy sees the same
+    :func:`movebench.evaluation.snapshot.snapshot_from_env` (tested), so a policy sees the same
     features in training and in closed loop. ``instruction`` is
     ``env.unwrapped.instruction``.
     """

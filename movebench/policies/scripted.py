@@ -20,12 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from movebench.grasp import clip_norm, grasp_heights, jaw_yaw_error
-from movebench.objects import ObjectSpec, object_by_name
+from movebench.envs.objects import ObjectSpec, object_by_name
+from movebench.experts.grasp import clip_norm, grasp_heights, jaw_yaw_error
 from movebench.policies.base import ACTION_DIM, Snapshot
-
-GRIPPER_OPEN = 1.0
-GRIPPER_CLOSED = -1.0
+from movebench.robot.action import GRIPPER_CLOSED, GRIPPER_OPEN
 
 
 @dataclass(frozen=True)

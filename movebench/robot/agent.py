@@ -40,8 +40,8 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.utils import common, sapien_utils
 from mani_skill.utils.structs import Actor, Link, Pose
 
-from movebench.kinematics import ARM_JOINTS, JOINT_VEL_MAX_RADPS
-from movebench.kinematics import TCP_FRAME as TCP_LINK
+from movebench.robot.kinematics import ARM_JOINTS, JOINT_VEL_MAX_RADPS
+from movebench.robot.kinematics import TCP_FRAME as TCP_LINK
 from movebench.robot.controllers import AxisAngleEEPoseControllerConfig
 from movebench.robot.paths import URDF_PATH
 

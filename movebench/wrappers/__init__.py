@@ -2,7 +2,7 @@
 
 All share :class:`~movebench.wrappers.base.ChunkWrapper` (``reset(seed)``,
 ``act(obs) -> (7,)``, ``policy_calls``, ``diagnostics()``) and the inference-latency
-model of :mod:`movebench.latency`. One file per method:
+model of :mod:`movebench.wrappers.latency`. One file per method:
 
 =================  ==========================================  =====================
 name               method                                      file
@@ -16,8 +16,8 @@ name               method                                      file
 ``ppc_auto``
 =================  ==========================================  =====================
 
-:func:`make_wrapper` builds one by name; the PPC adapter is imported lazily so the
-other wrappers do not need ``ppc_opt``'s QP backends.
+:func:`make_wrapper` builds one by name. ``ppc_opt`` imports its QP backends only
+when a PPC wrapper solves its first QP, so the other wrappers never need them.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from movebench.wrappers.base import ChunkWrapper, PlanWrapper
 from movebench.wrappers.bid import BidirectionalDecodingWrapper
 from movebench.wrappers.fast_reinfer import FastReinferWrapper
 from movebench.wrappers.open_loop import OpenLoopWrapper
+from movebench.wrappers.ppc_adapter import PPCWrapper
 
 #: Wrapper names accepted by :func:`make_wrapper`.
 WRAPPER_NAMES: tuple[str, ...] = ("open_loop", "act_te", "bid", "fast_reinfer", "ppc_closed", "ppc_qp", "ppc_auto")
@@ -44,8 +45,6 @@ def make_wrapper(name: str, policy: Any, **kwargs: Any) -> ChunkWrapper:
     if name in simple:
         return simple[name](policy, **kwargs)
     if name in ("ppc_closed", "ppc_qp", "ppc_auto"):
-        from movebench.wrappers.ppc_adapter import PPCWrapper
-
         if "velocity" not in kwargs:
             raise ValueError(f"make_wrapper({name!r}): a velocity source is required (velocity=...)")
         return PPCWrapper(policy, mode=name[4:], **kwargs)

@@ -17,7 +17,7 @@ Decisions (docs/evaluation.md):
 * Chunks are aligned to the tick they were *computed* for: row ``i`` of a chunk
   issued at tick ``s`` predicts tick ``s + i``, also when it arrives ``d`` ticks late.
   Only rows for the current tick are ever read, so stale rows drop out by themselves.
-* With one inference engine (:mod:`movebench.latency`) a query every step becomes a
+* With one inference engine (:mod:`movebench.wrappers.latency`) a query every step becomes a
   query every ``max(1, d)`` steps; the ensemble averages whatever is buffered.
 * ACT's reference code drops predictions that are exactly zero in every dimension
   (``actions_populated``), a side effect of its zero-initialised buffer; this
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, ChunkWrapper
 

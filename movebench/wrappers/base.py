@@ -9,7 +9,7 @@ Every wrapper (open loop, ACT temporal ensembling, BID, fast re-inference, PPC) 
     wrapper.policy_calls, wrapper.diagnostics()
 
 ``act`` runs the same three phases at every tick, so that all wrappers see the same
-latency model (:mod:`movebench.latency`) and can make the same number of env steps:
+latency model (:mod:`movebench.wrappers.latency`) and can make the same number of env steps:
 
 1. deliver the chunk in flight if it is ready (``_on_chunk``: the wrapper's logic at
    a *chunk reset*; its wall time is the wrapper's overhead);
@@ -21,7 +21,7 @@ latency model (:mod:`movebench.latency`) and can make the same number of env ste
 :class:`PlanWrapper` is the executor shared by the wrappers that execute a plan of
 rows and re-query when it runs out (open loop, fast re-inference, BID, PPC): at a
 chunk reset it turns the chunk's *live* rows (the rows from the delivery tick on; the
-stale ones are dropped under ``timing="drop"``, :mod:`movebench.latency`) into the plan, and it issues the
+stale ones are dropped under ``timing="drop"``, :mod:`movebench.wrappers.latency`) into the plan, and it issues the
 next call ``delay_steps`` ticks before the plan ends, so the next chunk arrives as the
 plan runs out and the previous actions keep executing during the delay.
 """
@@ -34,12 +34,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, LatencyModel, PendingChunk, hold_action
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, LatencyModel, PendingChunk, hold_action
 from movebench.policies.base import ChunkPolicy, Snapshot, check_chunk, chunk_size_of
+from movebench.robot.action import GRIPPER_OPEN
 
 #: Gripper command at the start of an episode, before any action was executed
-#: (+1 = fully open, ``movebench.robot.agent``).
-OPEN_GRIPPER = 1.0
+#: (fully open, :data:`movebench.robot.action.GRIPPER_OPEN`).
+OPEN_GRIPPER = GRIPPER_OPEN
 
 
 class ChunkWrapper(ABC):
@@ -50,7 +51,7 @@ class ChunkWrapper(ABC):
     policy : ChunkPolicy
         The chunk policy (``chunk_size`` rows per call).
     delay_steps : int
-        Inference latency ``d`` in env steps (:class:`movebench.latency.LatencyModel`).
+        Inference latency ``d`` in env steps (:class:`movebench.wrappers.latency.LatencyModel`).
     initial_gripper : float
         Gripper command held before the first action of an episode.
 

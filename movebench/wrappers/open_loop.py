@@ -4,7 +4,7 @@ Execute ``min(horizon, T_policy)`` rows of each chunk, then re-query. The paper 
 the execution horizon of every chunk-boundary method at 10 env steps ("Comparison
 Baseline Deployment"), so ``horizon = 10`` is the baseline every gain is measured
 against. Under inference latency ``d`` the executed rows are ``d .. d+H-1`` of each
-chunk (:mod:`movebench.latency`): the same number of rows, the stale ones dropped.
+chunk (:mod:`movebench.wrappers.latency`): the same number of rows, the stale ones dropped.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
 

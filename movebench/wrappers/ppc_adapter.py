@@ -6,7 +6,7 @@ position. At each chunk reset (a chunk delivered by the latency model) it calls
 :meth:`ppc_opt.PPC.correct` with
 
 * the chunk's live rows (rows for ticks from now on; the stale ones are dropped as by
-  every wrapper, :mod:`movebench.latency`), padded to ``config.T`` rows by repeating
+  every wrapper, :mod:`movebench.wrappers.latency`), padded to ``config.T`` rows by repeating
   the last live row when latency left fewer -- the same "continue as it was heading"
   rule :mod:`ppc_opt.warp` applies beyond ``T``;
 * the velocity source's estimate ``v`` (m/step), its acceleration (when the source
@@ -15,7 +15,7 @@ position. At each chunk reset (a chunk delivered by the latency model) it calls
   (grasp gate) and the simulator-reported object velocity (nu_t gate; None with
   ``sim_velocity_gate=False``, which turns nu_t into the jump detector);
 * the joint state and, when the runner supplies ``jacobian_fn(qpos) -> (3, 6)``
-  (Pinocchio, :mod:`movebench.kinematics`), the TCP position Jacobian for the
+  (Pinocchio, :mod:`movebench.robot.kinematics`), the TCP position Jacobian for the
   ``joint_velocity`` constraint;
 
 executes ``Correction.chunk`` (its ``K_exec`` rows) and re-queries ``delay_steps``
@@ -23,7 +23,7 @@ before they run out, like every :class:`~movebench.wrappers.base.PlanWrapper`.
 
 With a static target PPC's output is its input bit for bit and its window at
 ``alpha = 1`` is ``min(T, H_eff) = 10``, the open-loop horizon: the adapter then
-executes exactly the open-loop baseline's actions (tests/movebench/test_wrappers.py).
+executes exactly the open-loop baseline's actions (tests/movebench/wrappers/test_wrappers.py).
 
 Per reset it records the PPC trace (:class:`ppc_opt.ResetTrace` fields) and the
 wrapper overhead: ``perf_counter`` around the :meth:`~ppc_opt.PPC.correct` call
@@ -37,10 +37,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from movebench.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
-from movebench.results import json_safe
-from movebench.velocity import VelocityEstimate, VelocitySource
+from movebench.jsonsafe import json_safe
+from movebench.wrappers.velocity import VelocityEstimate, VelocitySource
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
 from ppc_opt import PPC, PPCConfig
 
@@ -65,7 +65,7 @@ class PPCWrapper(PlanWrapper):
     ----------
     policy : ChunkPolicy
     velocity : VelocitySource
-        :class:`movebench.velocity.OracleVelocity` or ``TrackerVelocity`` (or any
+        :class:`movebench.wrappers.velocity.OracleVelocity` or ``TrackerVelocity`` (or any
         object with ``reset(seed)`` / ``update(obj_pos) -> VelocityEstimate``).
     mode : {"closed", "qp", "auto"}
         :func:`ppc_opt.correct` mode.

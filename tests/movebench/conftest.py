@@ -32,7 +32,7 @@ def robot_env_factory():
 @pytest.fixture(scope="module")
 def make_env():
     """``make(env_id, **kwargs)``: one cached MoveBench env per (id, kwargs), closed at module end."""
-    import movebench  # noqa: F401  (registers the ids)
+    import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
 
     cache = {}
 
@@ -52,9 +52,9 @@ def make_env():
 @pytest.fixture(scope="session")
 def make_demo_dir(tmp_path_factory):
     """``make(env_ids, count=2)``: a folder of real oracle demonstrations
-    (:func:`movebench.demos.generate_many`, one episode per shard), made once per
+    (:func:`movebench.experts.demonstrations.generate_many`, one episode per shard), made once per
     (env_ids, count) in the session."""
-    from movebench.demos import generate_many
+    from movebench.experts.demonstrations import generate_many
 
     cache = {}
 

@@ -1,0 +1,83 @@
+"""The flags that define an episode, shared by ``movebench eval`` and ``movebench video``.
+
+:func:`add_episode_args` declares ``--policy --wrappers --delay --timing --velocity
+--ppc --max-steps --no-trajectory``; :func:`spec_from_args` reads them back as an
+:class:`~movebench.evaluation.spec.EvalSpec`. A video reproduces an evaluated episode
+when it is given the same values, and a flag added for evaluations is a flag of the
+video at once.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Sequence
+
+from movebench.evaluation.spec import EvalSpec
+from movebench.wrappers import WRAPPER_NAMES
+
+#: The comparison methods of the paper, in its table order (``--wrappers all``).
+ALL_WRAPPERS: tuple[str, ...] = WRAPPER_NAMES
+
+
+def _wrappers(spec: str) -> tuple[str, ...]:
+    if spec == "all":
+        return ALL_WRAPPERS
+    names = tuple(p.strip() for p in spec.split(",") if p.strip())
+    bad = [n for n in names if n not in ALL_WRAPPERS]
+    if bad:
+        raise SystemExit(f"--wrappers: unknown {bad}; expected 'all' or names from {list(ALL_WRAPPERS)}")
+    return names
+
+
+def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = None) -> None:
+    """Declare the flags that define an episode: ``--policy --wrappers --delay --timing
+    --velocity --ppc --max-steps --no-trajectory``.
+
+    One definition for ``movebench eval`` and ``movebench video``, read back by
+    :func:`spec_from_args`: a video reproduces an evaluated episode when it is given
+    the same values, and a flag added for evaluations is a flag of the video at once.
+    Which episodes run (envs, trials, seeds) is each command's own.
+    """
+    p.add_argument("--policy", default="scripted", help="'scripted', 'bc:PATH' or 'lerobot:PATH'")
+    p.add_argument("--wrappers", default="open_loop,ppc_auto",
+                   help=wrappers_help or f"'all' or comma-separated from {ALL_WRAPPERS}")
+    p.add_argument("--delay", type=int, default=2, help="inference latency in env steps (0 = free)")
+    p.add_argument("--timing", default="shift", choices=("shift", "drop"),
+                   help="a late chunk starts at row 0 (shift) or skips its rows for past ticks (drop)")
+    p.add_argument("--velocity", default="oracle", help="PPC velocity source, e.g. oracle, "
+                   "'oracle:sigma_v=0.1,sigma_theta_deg=10', 'tracker:sigma_p_m=0.002'")
+    p.add_argument("--ppc", default="", metavar="KEY=VALUE,...",
+                   help="PPCConfig overrides for the PPC wrappers, e.g. 'grasp_radius_m=0.015,lam=2' "
+                        "(evaluations run the QP without a wall-clock limit unless solver_time_limit_s is given)")
+    p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
+    p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
+
+
+def spec_from_args(args: argparse.Namespace, envs: Sequence[str], trials: int, *, seed_offset: int = 0) -> EvalSpec:
+    """The :class:`~movebench.evaluation.spec.EvalSpec` of :func:`add_episode_args`' flags on ``envs``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed flags of :func:`add_episode_args` (``args.command`` names the command
+        in error messages).
+    envs : sequence of str
+        MoveBench env ids.
+    trials : int
+        Seeds per env.
+    seed_offset : int
+        First seed.
+
+    Raises
+    ------
+    SystemExit
+        Naming the command and the problem (an unknown wrapper, velocity source or
+        PPCConfig field, a negative delay, ...), before anything runs and without a
+        traceback.
+    """
+    command = getattr(args, "command", None) or "eval"
+    try:
+        return EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(envs), trials=trials,
+                        seed_offset=seed_offset, delay_steps=args.delay, timing=args.timing, velocity=args.velocity,
+                        max_steps=args.max_steps, keep_trajectory=not args.no_trajectory, ppc=args.ppc)
+    except ValueError as exc:
+        raise SystemExit(f"movebench {command}: {exc}") from exc

@@ -1,0 +1,26 @@
+"""``movebench replay``: ManiSkill's ``replay_trajectory`` with the MoveBench ids registered.
+
+    movebench replay demos/MoveBench-MovingHard-v1.h5 [ManiSkill replay options...]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("replay", help="ManiSkill's replay_trajectory with the MoveBench ids registered",
+                       add_help=False)
+    p.add_argument("traj_path", help="a MoveBench .h5 trajectory file")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="options for mani_skill.trajectory.replay_trajectory")
+
+
+def run(args: argparse.Namespace) -> int:
+    # function-level: the simulator (SAPIEN, ManiSkill)
+    from mani_skill.trajectory import replay_trajectory
+
+    from movebench.envs import register_envs
+
+    register_envs()  # before ManiSkill looks the ids up
+    replay_trajectory.main(replay_trajectory.parse_args(["--traj-path", args.traj_path, *args.rest]))
+    return 0

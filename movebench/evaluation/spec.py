@@ -1,0 +1,229 @@
+"""What one evaluation run is: :class:`EvalSpec` and the parsers of its string fields (SPEC §7).
+
+One *run* evaluates one policy under one or more wrappers on a list of environments,
+``trials`` seeds each (protocol: seeds ``seed_offset + 0..trials-1``, 200 steps).
+:func:`parse_velocity` reads the velocity-source spec, :func:`parse_ppc_overrides`
+and :func:`ppc_config` the :class:`ppc_opt.PPCConfig` overrides; :func:`policy_name`
+is the policy's name in episode keys.
+"""
+from __future__ import annotations
+
+import ast
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from movebench.envs.constants import DT_S
+from movebench.evaluation.results import EpisodeKey
+from movebench.wrappers import WRAPPER_NAMES
+from movebench.wrappers.latency import TIMINGS
+from ppc_opt import PPC, PPCConfig
+from ppc_opt.validation import backend
+
+MAX_STEPS = 200
+"""Env steps per evaluation episode (protocol, SPEC §7)."""
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """What one ``movebench eval`` run evaluates.
+
+    Attributes
+    ----------
+    policy : str
+        ``"scripted"`` (the embedded dynamics-blind planner), ``"bc:PATH"`` (a learned
+        chunk policy checkpoint) or ``"lerobot:PATH"`` (a local LeRobot checkpoint).
+    wrappers : tuple of str
+        Names from :data:`movebench.wrappers.WRAPPER_NAMES`.
+    envs : tuple of str
+        MoveBench env ids.
+    trials : int
+        Seeds per env.
+    seed_offset : int
+        First seed (protocol: 0; demonstrations use disjoint seeds).
+    delay_steps : int
+        Inference latency d (env steps) for every wrapper.
+    timing : {"shift", "drop"}
+        How a late chunk's rows are timed (:mod:`movebench.wrappers.latency`).
+    velocity : str
+        PPC's velocity source: ``"oracle"``, ``"oracle:sigma_v=0.1,sigma_theta_deg=10"``
+        or ``"tracker:sigma_p_m=0.002"`` (keyword arguments of
+        :class:`movebench.wrappers.velocity.OracleVelocity` / ``TrackerVelocity``).
+    max_steps : int
+        Env steps per episode.
+    keep_trajectory : bool
+        Store TCP and object positions per step (for the trajectory plots).
+    ppc : str
+        :class:`ppc_opt.PPCConfig` overrides for the PPC wrappers, ``"key=value,..."``
+        (e.g. ``"grasp_radius_m=0.015,lam=2"``; ``none``/``true``/``false``, numbers and
+        tuples such as ``workspace_lo_m=(-0.3,-0.3,0)``), on top of
+        :data:`EVAL_PPC_DEFAULTS` (:func:`ppc_config`).
+    """
+
+    policy: str = "scripted"
+    wrappers: tuple[str, ...] = ("open_loop", "ppc_auto")
+    envs: tuple[str, ...] = ()
+    trials: int = 100
+    seed_offset: int = 0
+    delay_steps: int = 2
+    timing: str = "shift"
+    velocity: str = "oracle"
+    max_steps: int = MAX_STEPS
+    keep_trajectory: bool = True
+    ppc: str = ""
+
+    def __post_init__(self) -> None:
+        for w in self.wrappers:
+            if w not in WRAPPER_NAMES:
+                raise ValueError(f"wrappers: {w!r} is not one of {WRAPPER_NAMES}")
+        if self.trials < 1:
+            raise ValueError(f"trials: expected an int >= 1, got {self.trials}")
+        if self.delay_steps < 0:
+            raise ValueError(f"delay_steps: expected an int >= 0 (env steps), got {self.delay_steps}")
+        if self.timing not in TIMINGS:
+            raise ValueError(f"timing: expected one of {TIMINGS}, got {self.timing!r}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
+        parse_velocity(self.velocity)  # validates
+        ppc_config(self.ppc)  # validates
+        # function-level: registering the ids imports the simulator (SAPIEN, ManiSkill)
+        import gymnasium as gym
+
+        from movebench.envs import register_envs
+
+        ids = register_envs()
+        unknown = [e for e in self.envs if e not in gym.registry]
+        if unknown:
+            raise ValueError(f"envs: {unknown} are not registered; MoveBench ids: {list(ids)}")
+
+    def keys(self, wrapper: str) -> list[EpisodeKey]:
+        pname = policy_name(self.policy)
+        return [EpisodeKey(env, pname, wrapper, self.seed_offset + i) for env in self.envs for i in range(self.trials)]
+
+
+
+
+def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
+    """``"oracle"`` / ``"oracle:sigma_v=0.1"`` / ``"tracker:sigma_p_m=0.002"`` -> (kind, kwargs)."""
+    kind, _, rest = spec.partition(":")
+    if kind not in ("oracle", "tracker"):
+        raise ValueError(f"velocity: expected 'oracle[:k=v,...]' or 'tracker[:k=v,...]', got {spec!r}")
+    kwargs: dict[str, float] = {}
+    for item in filter(None, rest.split(",")):
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise ValueError(f"velocity: expected key=value pairs after ':', got {item!r} in {spec!r}")
+        try:
+            kwargs[k.strip()] = float(v)
+        except ValueError:
+            raise ValueError(f"velocity: {k.strip()}={v!r} is not a number in {spec!r}") from None
+    return kind, kwargs
+
+
+#: What an evaluation changes in :class:`ppc_opt.PPCConfig`'s deployment defaults.
+#: No wall-clock limit on the QP: simulated time stands still while a solver runs,
+#: and a 1 ms budget made results depend on the machine's load (on a loaded 2-core
+#: machine 5 of 88 learned-policy episodes changed through ``time_limit`` fallbacks).
+#: Solve times are still measured per reset (``solve_time_s`` in the trace).
+EVAL_PPC_DEFAULTS: dict[str, Any] = {"solver_time_limit_s": None}
+
+
+def _split_top_level(text: str) -> list[str]:
+    """``text`` split at commas outside parentheses/brackets."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "(["
+        depth -= ch in ")]"
+        if ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return [it.strip() for it in items if it.strip()]
+
+
+def _accepts_str(hint: Any) -> bool:
+    """Whether a PPCConfig field's type admits a bare string (str, a Literal of str, a union with str)."""
+    if hint is str:
+        return True
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is typing.Literal:
+        return all(isinstance(a, str) for a in args)
+    return any(_accepts_str(a) for a in args) if typing.get_origin(hint) in (typing.Union, types.UnionType) else False
+
+
+def parse_ppc_overrides(spec: str) -> dict[str, Any]:
+    """``"grasp_radius_m=0.015,solver_time_limit_s=none"`` -> ``{"grasp_radius_m": 0.015, ...}``.
+
+    Parameters
+    ----------
+    spec : str
+        Comma-separated ``key=value`` pairs; keys are :class:`ppc_opt.PPCConfig` fields,
+        values Python literals (``none``, ``true``, ``false`` in any case; tuples in
+        parentheses). A bare word is taken as a string only for string-typed fields
+        (``backend=osqp``, ``latch_sticky=paper``); an integer for a float field is
+        converted (``lam=2`` and ``lam=2.0`` are the same configuration).
+
+    Raises
+    ------
+    ValueError
+        A pair without ``=``, an unknown or repeated field, or a value of the wrong kind.
+    """
+    hints = typing.get_type_hints(PPCConfig)
+    out: dict[str, Any] = {}
+    for item in _split_top_level(spec):
+        k, eq, v = item.partition("=")
+        k, v = k.strip(), v.strip()
+        if not eq or not k:
+            raise ValueError(f"ppc: expected key=value pairs, got {item!r} in {spec!r}")
+        if k not in hints:
+            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(hints)}")
+        if k in out:
+            raise ValueError(f"ppc: {k} is given twice in {spec!r}")
+        literal = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
+        try:
+            value = ast.literal_eval(literal)
+        except (ValueError, SyntaxError):
+            if not _accepts_str(hints[k]):
+                raise ValueError(f"ppc: {k}: expected a value of type {hints[k]}, got {v!r}") from None
+            value = v
+        if hints[k] is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        out[k] = value
+    return out
+
+
+def ppc_config(spec: str = "") -> PPCConfig:
+    """The :class:`ppc_opt.PPCConfig` of an evaluation: :data:`EVAL_PPC_DEFAULTS` plus ``spec``.
+
+    Checks what would otherwise only fail inside every episode: each field's value
+    (:class:`ppc_opt.PPC`), that the QP backend is installed, ``dt_s`` equal to the
+    env's control period and one ``qdot_max_radps`` entry per xArm6 joint.
+
+    Raises
+    ------
+    ValueError
+        Naming the field (message prefix ``ppc:``).
+    """
+    overrides = parse_ppc_overrides(spec)
+    try:
+        cfg = PPCConfig(**{**EVAL_PPC_DEFAULTS, **overrides})
+        PPC(cfg)  # validates every field
+        backend(cfg.backend)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"ppc: {exc}") from exc
+    if cfg.dt_s != DT_S:
+        raise ValueError(f"ppc: dt_s: fixed by the env's control period {DT_S} s, got {cfg.dt_s}")
+    if len(cfg.qdot_max_radps) != 6:
+        raise ValueError(f"ppc: qdot_max_radps: expected 6 values (rad/s, one per xArm6 joint), "
+                         f"got {len(cfg.qdot_max_radps)}")
+    return cfg
+
+
+def policy_name(spec: str) -> str:
+    """Short name of a policy spec used in episode keys (``scripted``, ``bc:<dir name>``)."""
+    kind, _, path = spec.partition(":")
+    return kind if not path else f"{kind}:{Path(path).name}"
+
+

@@ -1,0 +1,178 @@
+"""Figures from episode records (SPEC §7; issue 4 "Report"). PNG files, no display needed.
+
+* :func:`plot_trajectories` -- top-down TCP and object paths of the bare policy and
+  PPC on the same seed.
+* :func:`plot_alpha` -- alpha per chunk reset over an episode (with the chunk budget
+  T/K and the resets bypassed by a gate).
+* :func:`plot_success_vs_speed` -- success rate against target speed per method,
+  with 95 % Clopper-Pearson error bars.
+
+The figures are drawn on :class:`matplotlib.figure.Figure` with the Agg canvas, so
+importing this module changes no global matplotlib state.
+
+What the runner must record for them (``EpisodeRecord.extra``):
+
+* ``extra["trajectory"] = {"tcp": [[x, y, z], ...], "obj": [[x, y, z], ...]}``, one
+  row per env step (m, world frame) -- for :func:`plot_trajectories`;
+* ``extra["target_speed_mps"]``: the episode's mean target speed (m/s) -- for
+  :func:`plot_success_vs_speed`.
+
+:func:`plot_alpha` reads the PPC trace the PPC adapter already records.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from movebench.evaluation.results import EpisodeRecord
+from movebench.reporting.stats import clopper_pearson
+
+_DPI = 120
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(p, dpi=_DPI)
+    return p
+
+
+def _trajectory(r: EpisodeRecord) -> tuple[np.ndarray, np.ndarray]:
+    tr = r.extra.get("trajectory")
+    if not tr or "tcp" not in tr or "obj" not in tr:
+        raise ValueError(f"record {r.key}: no extra['trajectory'] with 'tcp' and 'obj' rows (m) to plot")
+    tcp, obj = np.asarray(tr["tcp"], dtype=float), np.asarray(tr["obj"], dtype=float)
+    if tcp.ndim != 2 or tcp.shape[1] != 3 or obj.ndim != 2 or obj.shape[1] != 3:
+        raise ValueError(f"record {r.key}: trajectory rows must be (N, 3) positions in m")
+    return tcp, obj
+
+
+def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str | Path) -> Path:
+    """Top-down (x, y) TCP vs object paths, bare policy beside PPC on the same seed.
+
+    Parameters
+    ----------
+    bare, corrected : EpisodeRecord
+        Same env and seed, with ``extra["trajectory"]``.
+    path : path-like
+        PNG to write.
+    """
+    if (bare.key.env, bare.key.seed) != (corrected.key.env, corrected.key.seed):
+        raise ValueError(f"bare, corrected: expected the same env and seed, got {bare.key} and {corrected.key}")
+    fig = Figure(figsize=(10, 4.8))
+    axes = fig.subplots(1, 2)
+    trajs = [_trajectory(r) for r in (bare, corrected)]
+    xy = np.concatenate([np.concatenate([t[:, :2], o[:, :2]]) for t, o in trajs])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.05 * float(max(hi - lo)) + 1e-3
+    for ax, r, (tcp, obj) in zip(axes, (bare, corrected), trajs):
+        ax.plot(obj[:, 0], obj[:, 1], "-", color="tab:orange", lw=2, label="object")
+        ax.plot(tcp[:, 0], tcp[:, 1], "-", color="tab:blue", lw=1.5, label="TCP")
+        ax.plot(*obj[0, :2], "o", color="tab:orange", ms=7, mfc="white", label="start")
+        ax.plot(*tcp[0, :2], "o", color="tab:blue", ms=7, mfc="white")
+        ax.plot(*obj[-1, :2], "s", color="tab:orange", ms=6, label="end")
+        ax.plot(*tcp[-1, :2], "s", color="tab:blue", ms=6)
+        outcome = "success" if r.success else ("error" if r.error else "failure")
+        ax.set_title(f"{r.key.wrapper}: {outcome}, {r.steps} steps")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{bare.key.env}, {bare.key.policy}, seed {bare.key.seed}: top-down view")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_alpha(record: EpisodeRecord, path: str | Path) -> Path:
+    """alpha and K_exec per chunk reset over one PPC episode.
+
+    Resets bypassed by a gate (grasp, nu_t) are marked; the dashed line is the chunk
+    budget T/K.
+    """
+    tr = record.wrapper.get("ppc_trace") or []
+    resets = record.wrapper.get("resets") or []
+    if not tr or len(tr) != len(resets):
+        raise ValueError(f"record {record.key}: no PPC trace to plot (wrapper {record.key.wrapper!r})")
+    tick = np.array([r["ready_tick"] for r in resets], dtype=float)
+    alpha = np.array([t["alpha"] for t in tr], dtype=float)
+    kexec = np.array([t["k_exec"] for t in tr], dtype=float)
+    nu = np.array([bool(t.get("nu")) for t in tr])
+    grasp = np.array([bool(t.get("grasp")) for t in tr])
+    cap = float(resets[0].get("alpha_cap", np.nan))
+    fig = Figure(figsize=(8, 4.5))
+    ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ax.step(tick, alpha, where="post", color="tab:blue", lw=1.5, label="alpha")
+    ax.plot(tick, alpha, ".", color="tab:blue")
+    if np.isfinite(cap):
+        ax.axhline(cap, ls="--", color="gray", lw=1, label=f"T/K = {cap:g}")
+    ax.axhline(1.0, ls=":", color="gray", lw=1)
+    if nu.any():
+        ax.plot(tick[nu], alpha[nu], "x", color="tab:red", ms=8, label="nu_t bypass")
+    if grasp.any():
+        ax.plot(tick[grasp], alpha[grasp], "^", color="tab:green", ms=7, label="grasp bypass")
+    ax.set_ylabel("alpha")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax2.step(tick, kexec, where="post", color="tab:purple", lw=1.5)
+    ax2.set_ylabel("K_exec (steps)")
+    ax2.set_xlabel("env tick of the chunk reset")
+    ax2.grid(True, alpha=0.3)
+    k = record.key
+    fig.suptitle(f"{k.env}, {k.policy} + {k.wrapper}, seed {k.seed} ({'success' if record.success else 'failure'})")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_success_vs_speed(records: Sequence[EpisodeRecord], path: str | Path,
+                          bin_edges_cmps: Sequence[float] = (0, 1, 2, 3, 4, 5, 6, 8, 10, 16)) -> Path:
+    """Success rate vs target speed per method (episodes binned by mean speed, cm/s).
+
+    Each point is one bin's success rate, drawn at the bin's mean speed, with its
+    95 % Clopper-Pearson interval. Episodes without ``extra["target_speed_mps"]``
+    are skipped.
+    """
+    edges = np.asarray(bin_edges_cmps, dtype=float)
+    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError("bin_edges_cmps: expected increasing bin edges in cm/s")
+    groups: dict[str, list[tuple[float, bool]]] = defaultdict(list)
+    for r in records:
+        sp = r.extra.get("target_speed_mps")
+        if sp is not None:
+            groups[f"{r.key.policy} + {r.key.wrapper}"].append((100.0 * float(sp), r.success))
+    if not groups:
+        raise ValueError("records: none has extra['target_speed_mps']")
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
+    for i, (label, pts) in enumerate(sorted(groups.items())):
+        sp = np.array([p for p, _ in pts])
+        ok = np.array([s for _, s in pts])
+        idx = np.digitize(sp, edges) - 1
+        xs, ys, lo, hi = [], [], [], []
+        for b in range(edges.size - 1):
+            m = idx == b
+            if not m.any():
+                continue
+            k, n = int(ok[m].sum()), int(m.sum())
+            a, c = clopper_pearson(k, n)
+            xs.append(sp[m].mean())
+            ys.append(100.0 * k / n)
+            lo.append(100.0 * (k / n - a))
+            hi.append(100.0 * (c - k / n))
+        ax.errorbar(np.array(xs) + 0.05 * i, ys, yerr=[lo, hi], marker="o", capsize=3, lw=1.5, label=label)
+    ax.set_xlabel("mean target speed (cm/s)")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(-3, 103)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Success vs target speed (95 % Clopper–Pearson)")
+    fig.tight_layout()
+    return _save(fig, path)
