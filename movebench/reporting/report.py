@@ -37,6 +37,7 @@ import numpy as np
 
 from movebench.evaluation.results import VIOLATION_KINDS, EpisodeRecord, json_safe
 from movebench.reporting.stats import clopper_pearson, latency_summary, mcnemar_paired
+from movebench.wrappers import WRAPPER_NAMES
 
 #: (column label, env id) in the paper's Table 1 order (SPEC §6 ids).
 ENV_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -57,8 +58,8 @@ ALL_ENVS: tuple[str, ...] = tuple(e for _, e in ENV_COLUMNS)
 DYN_ONLY, ALL = "Dyn.Only", "All"
 #: The reference every gain is measured against (same policy).
 BARE_WRAPPER = "open_loop"
-#: Row order of wrappers in the tables (others follow alphabetically).
-WRAPPER_ORDER: tuple[str, ...] = ("open_loop", "act_te", "bid", "fast_reinfer", "ppc_closed", "ppc_qp", "ppc_auto")
+#: Row order of wrappers in the tables: the paper's (others follow alphabetically).
+WRAPPER_ORDER: tuple[str, ...] = WRAPPER_NAMES
 #: Tolerance of "alpha at the chunk budget T/K".
 ALPHA_CAP_TOL = 1e-9
 
