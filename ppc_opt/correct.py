@@ -462,7 +462,7 @@ class _Solves:
         if sol.status != "solved" or sol.x is None:      # solvers turns non-finite x into a status
             return None
         # A converged solve that overran its limit is kept (optimal), and flagged.
-        self.overrun = self.overrun or bool(getattr(sol, "time_limit_exceeded", False))
+        self.overrun = self.overrun or sol.time_limit_exceeded
         return sol.x
 
 
