@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
-from movebench.evaluation.spec import EvalSpec
+from movebench.evaluation.spec import MAX_STEPS, EvalSpec
 from movebench.wrappers import WRAPPER_NAMES
 
 #: The comparison methods of the paper, in its table order (``--wrappers all``).
@@ -48,7 +48,7 @@ def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = 
     p.add_argument("--ppc", default="", metavar="KEY=VALUE,...",
                    help="PPCConfig overrides for the PPC wrappers, e.g. 'grasp_radius_m=0.015,lam=2' "
                         "(evaluations run the QP without a wall-clock limit unless solver_time_limit_s is given)")
-    p.add_argument("--max-steps", type=int, default=200, help="env steps per episode")
+    p.add_argument("--max-steps", type=int, default=MAX_STEPS, help="env steps per episode")
     p.add_argument("--no-trajectory", action="store_true", help="do not store per-step positions (smaller files)")
 
 

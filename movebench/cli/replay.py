@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from movebench.envs import register_envs
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("replay", help="ManiSkill's replay_trajectory with the MoveBench ids registered",
@@ -16,10 +18,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    # function-level: the simulator (SAPIEN, ManiSkill)
-    from mani_skill.trajectory import replay_trajectory
-
-    from movebench.envs import register_envs
+    from mani_skill.trajectory import replay_trajectory  # function-level: the simulator
 
     register_envs()  # before ManiSkill looks the ids up
     replay_trajectory.main(replay_trajectory.parse_args(["--traj-path", args.traj_path, *args.rest]))

@@ -19,7 +19,16 @@ from typing import Any
 from movebench.cli.common import parse_env_ids
 from movebench.evaluation.rollout import evaluate
 from movebench.policies.bc import BCConfig
-from movebench.policies.training import (POLICY_DIR, SUMMARY_JSON, WEAK_POLICY_DIR, TrainConfig, demo_files, load_episodes, train_policy, write_curve)
+from movebench.policies.training import (
+    POLICY_DIR,
+    SUMMARY_JSON,
+    WEAK_POLICY_DIR,
+    TrainConfig,
+    demo_files,
+    load_episodes,
+    train_policy,
+    write_curve,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

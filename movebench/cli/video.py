@@ -11,7 +11,14 @@ from pathlib import Path
 
 from movebench.cli.common import parse_env_ids
 from movebench.cli.episode_args import ALL_WRAPPERS, add_episode_args, spec_from_args
-from movebench.reporting.video import (DEFAULT_SIZE_PX, VideoRenderer, _check_fps, _check_size, compare_with_results, key_frame_strip)
+from movebench.reporting.video import (
+    DEFAULT_SIZE_PX,
+    VideoRenderer,
+    _check_fps,
+    _check_size,
+    compare_with_results,
+    key_frame_strip,
+)
 from movebench.reporting.video_frames import FPS, write_png
 
 

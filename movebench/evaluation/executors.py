@@ -5,7 +5,7 @@ still to do, and yields one :class:`~movebench.evaluation.results.EpisodeRecord`
 completion order. The driver (:func:`movebench.evaluation.runner.run_eval`) appends each record to
 its results file the moment it arrives, so resume, kill safety and the report are the
 same for every executor, and the results are identical for any executor and worker
-count (every episode reconfigures its scene; :mod:`movebench.evaluation.runner`).
+count (every episode reconfigures its scene; :mod:`movebench.evaluation.episode`).
 
 Every worker holds one :class:`~movebench.evaluation.worker.EpisodeWorker` built by
 :func:`~movebench.evaluation.worker.make_worker` (one torch thread, ``OMP_NUM_THREADS=1``) with

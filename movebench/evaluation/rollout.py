@@ -10,6 +10,9 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Sequence
 
+import gymnasium as gym
+
+from movebench.envs import register_envs
 from movebench.evaluation.checker import ChunkChecker
 from movebench.evaluation.episode import run_episode
 from movebench.evaluation.results import EpisodeKey
@@ -25,12 +28,7 @@ def rollout(policy: Any, env_id: str, seeds: Sequence[int], *, horizon: int = 10
     :class:`movebench.wrappers.open_loop.OpenLoopWrapper`; one record per seed:
     ``seed``, ``success``, ``steps``, ``policy_calls``, ``object``, ``error``.
     """
-    # function-level: registering the ids imports the simulator (SAPIEN, ManiSkill)
-    import gymnasium as gym
-
-    from movebench.envs import register_envs
-
-    register_envs()
+    register_envs()  # imports the simulator (SAPIEN, ManiSkill)
 
     wrapper = OpenLoopWrapper(policy, horizon=horizon, delay_steps=delay_steps)
     checker = ChunkChecker(XArm6Kinematics())

@@ -15,15 +15,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from movebench.envs.constants import DT_S
+import gymnasium as gym
+
+from movebench.envs import register_envs
+from movebench.envs.constants import DT_S, MAX_EPISODE_STEPS
 from movebench.evaluation.results import EpisodeKey
 from movebench.wrappers import WRAPPER_NAMES
 from movebench.wrappers.latency import TIMINGS
 from ppc_opt import PPC, PPCConfig
 from ppc_opt.validation import backend
 
-MAX_STEPS = 200
-"""Env steps per evaluation episode (protocol, SPEC §7)."""
+MAX_STEPS = MAX_EPISODE_STEPS
+"""Env steps per evaluation episode (protocol, SPEC §7): the env's episode cap, 200."""
 
 
 @dataclass(frozen=True)
@@ -88,12 +91,7 @@ class EvalSpec:
             raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
         parse_velocity(self.velocity)  # validates
         ppc_config(self.ppc)  # validates
-        # function-level: registering the ids imports the simulator (SAPIEN, ManiSkill)
-        import gymnasium as gym
-
-        from movebench.envs import register_envs
-
-        ids = register_envs()
+        ids = register_envs()  # imports the simulator (SAPIEN, ManiSkill)
         unknown = [e for e in self.envs if e not in gym.registry]
         if unknown:
             raise ValueError(f"envs: {unknown} are not registered; MoveBench ids: {list(ids)}")

@@ -15,6 +15,9 @@ from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
+import gymnasium as gym
+
+from movebench.envs import register_envs
 from movebench.evaluation.checker import ChunkChecker
 from movebench.evaluation.episode import run_episode
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, code_version, json_safe
@@ -73,12 +76,7 @@ def make_env(env_id: str, *, max_steps: int = MAX_STEPS, **gym_kwargs: Any):
     """The MoveBench env ``env_id`` as evaluations make it (CPU physics and renderer,
     ``state_dict`` observations); ``gym_kwargs`` add options such as
     ``render_mode="rgb_array"`` (:mod:`movebench.reporting.video`) without changing the episode."""
-    # function-level: registering the ids imports the simulator (SAPIEN, ManiSkill)
-    import gymnasium as gym
-
-    from movebench.envs import register_envs
-
-    register_envs()
+    register_envs()  # imports the simulator (SAPIEN, ManiSkill)
     return gym.make(env_id, obs_mode=ENV_CONFIG["obs_mode"], render_backend="cpu",
                     max_episode_steps=max_steps, **gym_kwargs)
 

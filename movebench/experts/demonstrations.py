@@ -28,8 +28,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 from tqdm import tqdm
 
+from movebench.envs import register_envs
 from movebench.envs.constants import ENV_IDS
 
 DEMO_SEED_OFFSET = 10_000
@@ -112,11 +114,9 @@ def generate_demos(
         ``movebench.experts.oracle.OracleConfig`` for the oracle (default gains).
     """
     # function-level: the simulator (SAPIEN, ManiSkill; the oracle imports the xArm6 agent)
-    import gymnasium as gym
     from mani_skill.trajectory.merge_trajectory import merge_trajectories
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    from movebench.envs import register_envs
     from movebench.experts.oracle import Oracle
 
     register_envs()

@@ -41,16 +41,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+import gymnasium as gym
 import numpy as np
 
+from movebench.envs import register_envs
 from movebench.evaluation.results import (EpisodeKey, EpisodeRecord, ResultsError, canonical_json, read_results,
                                record_outcome)
 from movebench.evaluation.checker import ChunkChecker
 from movebench.evaluation.worker import EpisodeWorker, make_env
-from movebench.evaluation.spec import EvalSpec, policy_name
+from movebench.evaluation.spec import MAX_STEPS, EvalSpec, policy_name
 from movebench.evaluation.runner import results_config, results_path
 from movebench.evaluation.episode import run_episode
-from movebench.reporting.video_frames import (FPS, Panel, band_height, compose, panel_at, side_by_side, write_mp4, write_text)
+from movebench.reporting.video_frames import (
+    FPS,
+    Panel,
+    band_height,
+    compose,
+    panel_at,
+    side_by_side,
+    write_mp4,
+    write_text,
+)
 
 DEFAULT_SIZE_PX = 384
 
@@ -138,19 +149,14 @@ def _check_size(size_px: Any) -> int:
     return int(size_px)
 
 
-def make_render_env(env_id: str, *, size_px: int = DEFAULT_SIZE_PX, max_steps: int = 200):
+def make_render_env(env_id: str, *, size_px: int = DEFAULT_SIZE_PX, max_steps: int = MAX_STEPS):
     """The evaluation env (:func:`movebench.evaluation.worker.make_env`) with an RGB render camera.
 
     :func:`~movebench.evaluation.worker.make_env` plus ``render_mode="rgb_array"`` and the human
     render camera resized to ``size_px``; neither changes the simulation (the camera
     exists in every MoveBench env; tests/movebench/reporting/test_video.py).
     """
-    # function-level: registering the ids imports the simulator (SAPIEN, ManiSkill)
-    import gymnasium as gym
-
-    from movebench.envs import register_envs
-
-    ids = register_envs()
+    ids = register_envs()  # imports the simulator (SAPIEN, ManiSkill)
     size_px = _check_size(size_px)
     if env_id not in gym.registry:
         raise ValueError(f"env_id: {env_id!r} is not registered; MoveBench ids: {list(ids)}")

@@ -9,7 +9,8 @@ import sapien
 import torch
 
 import movebench
-from movebench.envs import ENV_IDS, LIFT_SUCCESS_M, MAX_EPISODE_STEPS, TABLE_REGION
+from movebench.envs import (CONTROL_FREQ_HZ, DT_S, ENV_IDS, LIFT_SUCCESS_M, MAX_EPISODE_STEPS, TABLE_REGION,
+                            register_envs)
 from movebench.envs.objects import OBJECTS, instruction
 from movebench.robot import GRIPPER_MAX_WIDTH_M, XARM6_UID
 
@@ -40,8 +41,8 @@ def _flat(obs) -> np.ndarray:
     return np.concatenate(parts)
 
 
-def test_all_ten_ids_are_registered_on_import():
-    assert list(movebench.ENV_IDS) == EXPECTED_IDS == list(ENV_IDS)
+def test_all_ten_ids_are_registered_by_register_envs():
+    assert list(register_envs()) == list(movebench.ENV_IDS) == EXPECTED_IDS == list(ENV_IDS)
     for env_id in EXPECTED_IDS:
         assert env_id in gym.registry
         assert gym.registry[env_id].max_episode_steps == MAX_EPISODE_STEPS == 200
@@ -53,6 +54,7 @@ def test_observation_fields_and_shapes(make_env, env_id):
     obs, info = env.reset(seed=3)
     u = env.unwrapped
     assert u.robot_uids == XARM6_UID and u.control_mode == "pd_ee_target_delta_pose"
+    assert u.control_freq == CONTROL_FREQ_HZ and 1.0 / u.control_freq == DT_S  # the one DT_S
     assert env.action_space.shape == (7,)
     extra, agent = obs["extra"], obs["agent"]
     assert {k: tuple(v.shape) for k, v in extra.items()} == {

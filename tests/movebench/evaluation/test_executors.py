@@ -13,9 +13,9 @@ import sys
 import numpy as np
 import pytest
 
-from movebench.evaluation.executors import (EpisodeQueue, ExecutorError, ProcessExecutor, RayExecutor, WorkerMismatchError,
-                                 WorkersLostError, _check_fingerprint, check_ray_address, dispatch, make_executor,
-                                 ray_session, start_actors)
+from movebench.evaluation.executors import (EpisodeQueue, ExecutorError, ProcessExecutor, RayExecutor,
+                                            WorkerMismatchError, WorkersLostError, _check_fingerprint,
+                                            check_ray_address, dispatch, make_executor, ray_session, start_actors)
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, read_results
 from movebench.evaluation.spec import EvalSpec
 from movebench.evaluation.worker import make_policy, make_worker, worker_fingerprint

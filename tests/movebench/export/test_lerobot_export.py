@@ -14,7 +14,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from movebench.export.lerobot_v3 import (ACTION_NAMES, DATA_PATH, ENV_STATE_NAMES, FPS, QUANTILE_KEYS, STATE_NAMES, LeRobotExportError, SourceEpisode, export_lerobot, feature_stats, write_dataset)
+from movebench.export.lerobot_v3 import (
+    ACTION_NAMES,
+    DATA_PATH,
+    ENV_STATE_NAMES,
+    FPS,
+    QUANTILE_KEYS,
+    STATE_NAMES,
+    LeRobotExportError,
+    SourceEpisode,
+    export_lerobot,
+    feature_stats,
+    write_dataset,
+)
 
 ENVS = ["MoveBench-MovingHard-v1", "MoveBench-Static-v1"]
 STAT_KEYS = ["min", "max", "mean", "std", "count", *QUANTILE_KEYS]  # lerobot's order

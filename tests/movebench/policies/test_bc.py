@@ -25,7 +25,14 @@ from movebench.policies.bc import (
     snapshot_from_obs,
     state_vectors_from_obs,
 )
-from movebench.policies.training import (TrainConfig, build_dataset, chunk_targets, load_episodes, split_episodes, train_policy)
+from movebench.policies.training import (
+    TrainConfig,
+    build_dataset,
+    chunk_targets,
+    load_episodes,
+    split_episodes,
+    train_policy,
+)
 from movebench.cli.train import main, add_parser
 
 pytestmark = pytest.mark.sim

@@ -14,12 +14,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from movebench.evaluation.results import TIMING_KEYS, EpisodeKey, EpisodeRecord, ResultsFile, read_results, record_outcome
+from movebench.evaluation.episode import run_episode
+from movebench.evaluation.results import (TIMING_KEYS, EpisodeKey, EpisodeRecord, ResultsFile, read_results,
+                                         record_outcome)
+from movebench.evaluation.runner import results_path
 from movebench.evaluation.spec import EvalSpec
 from movebench.evaluation.worker import EpisodeWorker, build_wrapper
-from movebench.evaluation.runner import results_path
-from movebench.evaluation.episode import run_episode
-from movebench.reporting.video import (VideoRenderer, compare_with_results, default_key_ticks, json_differences, key_frame_strip, render_episode, render_video)
+from movebench.reporting.video import (
+    VideoRenderer,
+    compare_with_results,
+    default_key_ticks,
+    json_differences,
+    key_frame_strip,
+    render_episode,
+    render_video,
+)
 from movebench.reporting.video_frames import Panel, band_height, caption, compose, panel_image, replacing, write_mp4, write_png
 
 ENV = "MoveBench-MovingHard-v1"
