@@ -263,3 +263,28 @@ def test_the_parser_sees_every_kind_of_import(tmp_path):
     found = imports_of(pkg / "robot" / "agent.py", "movebench.robot.agent", names)
     assert found == {"movebench.cli.main", "movebench.reporting.report", "movebench.evaluation.runner"}
     assert len(violations({"movebench.robot.agent": found})) == 3
+
+
+# ------------------------------------------------------------- the docs say the same
+
+def _tree_block(path: Path, heading: str) -> str:
+    """The first fenced block after ``heading`` in ``path``."""
+    text = path.read_text()
+    after = text[text.index(heading):]
+    start = after.index("```") + 3
+    return after[start:after.index("```", start)]
+
+
+def test_the_documented_tree_names_every_module_and_subpackage():
+    arch = _tree_block(ROOT / "docs" / "architecture.md", "## The `movebench` tree")
+    readme = _tree_block(ROOT / "README.md", "## Layout")
+    for p in sorted((ROOT / "movebench").rglob("*.py")):
+        if p.name in ("__init__.py", "__main__.py"):
+            continue
+        assert p.name in arch, f"docs/architecture.md's tree does not list {p.relative_to(ROOT)}"
+    for layer in MOVEBENCH_LAYERS:
+        sub = layer.removeprefix("movebench").lstrip(".")
+        if sub and sub != "jsonsafe":
+            assert f"{sub}/" in readme and f"{sub}/" in arch, f"{sub}/ is missing from a documented tree"
+    subpackages = {p.parent.name for p in (ROOT / "movebench").glob("*/__init__.py")}
+    assert subpackages == {k.split(".")[1] for k in MOVEBENCH_LAYERS if k.count(".") == 1} - {"jsonsafe"}
