@@ -57,7 +57,6 @@ from ppc_opt.validation import (
     check_jacobian,
     check_lam,
     check_lead,
-    check_solver,
     check_vec3,
     context,
     resolve_constraints,
@@ -359,7 +358,8 @@ def _correct(
         jacobian = check_jacobian(jacobian, cfg)
     names = resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
     if mode != "closed":
-        solver = backend(cfg.backend) if solver is None else check_solver(solver, cfg)
+        if solver is None:                                       # PPC checked its own at construction
+            solver = backend(cfg.backend)
 
     if nv2 > ctx.vcap2:
         v = v * (ctx.vcap / math.sqrt(nv2))
