@@ -23,7 +23,10 @@ Tables
 6. **Policy calls** per episode.
 7. **Constraint violations** per method: executed chunks violating reachability,
    joint velocity, workspace, V_max (the closed form's counts beside qp/auto's).
-8. **Errors**: episodes that raised (counted as failures in every table).
+8. **Solver outcomes** per PPC method: chunk resets by outcome (bypass, closed form,
+   QP solved, projected, fallback, unsatisfiable), fallbacks by solver status, solves
+   kept past their time limit, and the fallback reasons.
+9. **Errors**: episodes that raised (counted as failures in every table).
 """
 from __future__ import annotations
 
@@ -235,12 +238,73 @@ def violations_table(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
 
 
 def errors_table(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """Table 8: episodes that raised, per method (each is a failure in every table)."""
+    """Table 9: episodes that raised, per method (each is a failure in every table)."""
     out = []
     g = _by_method(records)
     for m in _method_order(g):
         errs = [{"env": r.key.env, "seed": r.key.seed, "error": r.error} for r in g[m] if r.error is not None]
         out.append({"policy": m[0], "wrapper": m[1], "label": _label(m), "errors": len(errs), "episodes": errs})
+    return {"rows": out}
+
+
+#: Solver-outcome categories of one PPC chunk reset, in table order (SPEC §5: a failed
+#: solve falls back to the projected closed form and says why; this table shows it).
+SOLVER_OUTCOMES: tuple[str, ...] = ("bypass", "closed", "solved", "projected", "fallback", "unsatisfiable")
+#: The solver statuses a fallback is broken down by (solvers.base.STATUSES less "solved").
+FALLBACK_STATUSES: tuple[str, ...] = ("infeasible", "max_iter", "time_limit", "numerical_error", "error")
+
+
+def solver_outcome(trace: dict[str, Any]) -> str:
+    """The :data:`SOLVER_OUTCOMES` category of one reset's trace (a ``ResetTrace`` dict).
+
+    ``unsatisfiable`` wins over the mode (no chunk met every enabled limit; the least
+    violating one was executed); ``fallback`` is a solve the backend did not finish
+    (its ``solver_status`` says why); ``projected`` a QP solution moved onto the
+    constraints after the solve; ``closed`` the closed form, accepted without a QP
+    (``auto``) or by design (``closed``); ``bypass`` a gate or a target at rest.
+    """
+    if trace.get("status") == "unsatisfiable":
+        return "unsatisfiable"
+    mode = trace.get("mode")
+    if mode == "fallback" or trace.get("status") == "fallback":
+        return "fallback"
+    if mode == "qp":
+        return "projected" if trace.get("status") == "projected" else "solved"
+    if mode == "closed":
+        return "closed"
+    return "bypass"
+
+
+def solver_table(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
+    """Table 8: PPC chunk resets by solver outcome, fallbacks by solver status and reason.
+
+    Per PPC method: resets per :data:`SOLVER_OUTCOMES` category, fallbacks per
+    :data:`FALLBACK_STATUSES` (the backend's ``solver_status``), resets whose solve
+    converged past its time limit and was kept (``time_limit_exceeded``), and the
+    fallback reasons with their counts. A ``ppc_qp`` row whose resets are all
+    ``fallback`` is the projected closed form, and shows as such.
+    """
+    out = []
+    g = _by_method(records)
+    for m in _method_order(g):
+        traces = [t for r in g[m] for t in _ppc_traces(r)[0]]
+        if not traces:
+            continue
+        outcomes = {k: 0 for k in SOLVER_OUTCOMES}
+        by_status = {k: 0 for k in FALLBACK_STATUSES}
+        reasons: dict[str, int] = defaultdict(int)
+        for t in traces:
+            cat = solver_outcome(t)
+            outcomes[cat] += 1
+            if cat == "fallback":
+                st = str(t.get("solver_status"))
+                by_status[st] = by_status.get(st, 0) + 1
+            if t.get("fallback_reason") and cat in ("fallback", "unsatisfiable"):
+                reasons[str(t["fallback_reason"])] += 1
+        out.append({"policy": m[0], "wrapper": m[1], "label": _label(m), "resets": len(traces),
+                    "outcomes": outcomes, "fallback_by_status": by_status,
+                    "time_limit_exceeded": int(sum(bool(t.get("time_limit_exceeded")) for t in traces)),
+                    "reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0])))})
     return {"rows": out}
 
 
@@ -255,6 +319,7 @@ def build_report(records: Iterable[EpisodeRecord | dict], bare_wrapper: str = BA
         "overhead": overhead_table(recs),
         "calls": calls_table(recs),
         "violations": violations_table(recs),
+        "solver": solver_table(recs),
         "errors": errors_table(recs),
     })
 
@@ -341,6 +406,18 @@ def render_markdown(report: dict[str, Any]) -> str:
     rows = [[r["label"], str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS]]
             for r in report["violations"]["rows"]]
     parts += [_md_table(["Method", "Chunks checked", *VIOLATION_KINDS], rows), ""]
+
+    parts += ["## PPC chunk resets by solver outcome (fallback = the projected closed form)", ""]
+    solver_rows = report.get("solver", {"rows": []})["rows"]
+    rows = [[r["label"], str(r["resets"]), *[str(r["outcomes"][k]) for k in SOLVER_OUTCOMES],
+             ", ".join(f"{k} {v}" for k, v in r["fallback_by_status"].items() if v) or "–",
+             str(r["time_limit_exceeded"])] for r in solver_rows]
+    parts += [_md_table(["Method", "Resets", *SOLVER_OUTCOMES, "Fallbacks by solver status",
+                         "Solved past the time limit"], rows) if rows else "_no PPC episodes_", ""]
+    reason_rows = [[r["label"], str(n), why] for r in solver_rows for why, n in list(r["reasons"].items())[:5]]
+    if reason_rows:
+        parts += ["Fallback and unsatisfiable reasons (the five most frequent per method):", "",
+                  _md_table(["Method", "Resets", "Reason"], reason_rows), ""]
 
     errs = [r for r in report["errors"]["rows"] if r["errors"]]
     parts += ["## Episodes that raised (counted as failures)", ""]

@@ -168,7 +168,7 @@ class PPCWrapper(PlanWrapper):
         out = self.ppc.correct(
             rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
             obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
-            q=obs.qpos_rad, jacobian=J, v_var=float(est.var), holding=obs.holding,
+            jacobian=J, v_var=float(est.var), holding=obs.holding,
             lead_steps=float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0)
         overhead = time.perf_counter() - t0
         trace = json_safe(asdict(self.ppc.trace[-1]))

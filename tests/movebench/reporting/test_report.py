@@ -146,3 +146,37 @@ def test_markdown_and_json_output(tmp_path, report):
 
 def test_report_is_independent_of_record_order(report):
     assert build_report(list(reversed(records()))) == report
+
+
+@pytest.mark.sim
+def test_a_broken_backend_shows_as_fallbacks_in_the_solver_table():
+    """A QP backend that never converges must show in the report as fallbacks by solver
+    status, not as QP successes (issue 8: no quiet fallback)."""
+    from solvers import backend_class
+
+    from movebench.evaluation.spec import EvalSpec
+    from movebench.evaluation.worker import EpisodeWorker
+    from movebench.reporting.report import solver_outcome
+
+    spec = EvalSpec(policy="scripted", wrappers=("ppc_qp",), envs=("MoveBench-MovingHard-v1",), trials=1,
+                    ppc="backend=osqp")
+    worker = EpisodeWorker(spec)
+    try:
+        wrapper = worker.wrapper("ppc_qp")
+        # a real OSQP solve stopped after one ADMM iteration: status "max_iter", no polish
+        wrapper.ppc.solver = backend_class("osqp")(max_iter=1, polishing=False)
+        rec = worker.run(EpisodeKey("MoveBench-MovingHard-v1", "scripted", "ppc_qp", 0))
+    finally:
+        worker.close()
+    assert rec.error is None
+    traces = rec.wrapper["ppc_trace"]
+    corrected = [t for t in traces if solver_outcome(t) != "bypass"]
+    assert corrected, "the episode must have corrected resets to test"
+    row = build_report([rec])["solver"]["rows"][0]
+    assert row["wrapper"] == "ppc_qp" and row["resets"] == len(traces)
+    assert row["outcomes"]["solved"] == 0 and row["outcomes"]["projected"] == 0
+    assert row["outcomes"]["fallback"] + row["outcomes"]["unsatisfiable"] == len(corrected)
+    assert row["fallback_by_status"]["max_iter"] == row["outcomes"]["fallback"] > 0
+    assert any("max_iter" in why for why in row["reasons"])
+    md = render_markdown(build_report([rec]))
+    assert f"max_iter {row['outcomes']['fallback']}" in md
