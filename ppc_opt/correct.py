@@ -629,8 +629,10 @@ def correct_batch(
     """Closed-form correction of ``B`` chunks at once (vectorised NumPy).
 
     Equals calling ``correct(chunks[b], v[b], accel=..., dp=..., mode="closed")`` for
-    every ``b`` (rows past ``k_exec[b]`` are zero padding). NumPy arrays only: a torch
-    user passes ``tensor.cpu().numpy()``.
+    every ``b`` (rows past ``k_exec[b]`` are zero padding; with ``lam`` / ``kexec_cap``
+    the wrapper-level ``_correct`` with the same arguments), including the consistent
+    window of the second order (docs/derivation.md). NumPy arrays only: a torch user
+    passes ``tensor.cpu().numpy()``.
 
     Parameters
     ----------
