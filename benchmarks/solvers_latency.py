@@ -131,8 +131,8 @@ def plugin_survey(args) -> None:
         for plugin in PLUGINS:
             try:
                 res = measure(solvers.backend_class("casadi")(plugin=plugin), problems)
-            except Exception as exc:  # a plugin missing from this CasADi build
-                print(f"| {plugin} | {w} | - | - | {type(exc).__name__} | - |")
+            except RuntimeError as exc:  # a plugin missing from this CasADi build
+                print(f"| {plugin} | {w} | - | - | {str(exc).splitlines()[-1][:60]} | - |")
                 continue
             bad = sum(v for k, v in res["statuses"].items() if k != "solved")
             errs = [float(np.max(np.abs(s.x - b.x)) / max(np.max(np.abs(b.x)), 1e-3))
@@ -176,14 +176,15 @@ def main() -> None:
                 res = measure(solvers.backend_class(name)(**options), problems[:count])
                 if baseline is None:
                     baseline = res["sols"]
-                err = max(
-                    float(np.max(np.abs(s.x - b.x)) / max(np.max(np.abs(b.x)), 1e-3))
-                    for s, b in zip(res["sols"], baseline) if s.x is not None)
+                errs = [float(np.max(np.abs(s.x - b.x)) / max(np.max(np.abs(b.x)), 1e-3))
+                        for s, b in zip(res["sols"], baseline)
+                        if s.status == "solved" and b.status == "solved"]
+                err = f"{max(errs):.1e}" if errs else "-"
                 status = ", ".join(f"{k} {v}" for k, v in sorted(res["statuses"].items()))
                 print(f"| {regime} | {w} | {1 + 3 * w} | {6 * w} | {label} | "
                       f"{res['p50']:.0f} | {res['p99']:.0f} | {res['cpu50']:.0f} | "
                       f"{res['cpu99']:.0f} | {res['iters']:.0f} | "
-                      f"{err:.1e} | {status} |", flush=True)
+                      f"{err} | {status} |", flush=True)
 
 
 if __name__ == "__main__":

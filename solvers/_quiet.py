@@ -15,6 +15,7 @@ import os
 import sys
 from collections.abc import Iterator
 
+_LIBC: ctypes.CDLL | None
 try:  # C's own stdout buffer must be flushed while fd 1 still points at /dev/null
     _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
     _LIBC.fflush.argtypes = [ctypes.c_void_p]

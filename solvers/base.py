@@ -39,11 +39,11 @@ import abc
 from collections import OrderedDict
 from math import isfinite
 from time import perf_counter
-from typing import Any, ClassVar, Union
+from typing import Any, ClassVar
 
 import numpy as np
 
-from solvers.errors import InvalidOptionError, InvalidProblemError
+from solvers.errors import InvalidOptionError
 from solvers.problem import QPProblem, QPSolution
 
 #: Every status a :class:`QPSolution` may carry (meanings: :class:`QPSolution`).
@@ -51,7 +51,7 @@ STATUSES = ("solved", "infeasible", "max_iter", "time_limit", "numerical_error",
 
 #: What ``warm_start=`` accepts: a previous solution (primal and duals used where the
 #: backend can), a primal guess ``x`` of shape ``(n,)``, or None.
-WarmStart = Union[QPSolution, np.ndarray, None]
+WarmStart = QPSolution | np.ndarray | None
 
 
 def check_time_limit(name: str, value: Any) -> float | None:
@@ -68,10 +68,10 @@ def check_time_limit(name: str, value: Any) -> float | None:
         ok = False
     if not ok or isinstance(value, bool):
         raise ValueError(f"{name}: expected a positive number of seconds or None, got {value!r}")
-    return value
+    return float(value)
 
 
-def structure_key(problem: QPProblem) -> tuple:
+def structure_key(problem: QPProblem) -> tuple[Any, ...]:
     """Shapes and bound presence of ``problem`` (cheap: no array is read)."""
     return (
         problem.P.shape, problem.q.shape, problem.A.shape, problem.l.shape, problem.u.shape,
@@ -215,10 +215,13 @@ class Backend(abc.ABC):
         t_solve = perf_counter()
         sol = self._solve(ws, problem, warm_start, limit)
         t1 = perf_counter()
-        # x @ x is NaN/inf iff some entry is (or |x| > 1e154, equally unusable).
-        if sol.status == "solved" and not isfinite(float(sol.x @ sol.x)):
-            sol.status = "numerical_error"
-            sol.extras["message"] = "the solver reported success with a non-finite x"
+        if sol.status == "solved":
+            if sol.x is None:  # a bug in the backend, not a solver outcome
+                raise TypeError(f"backend {self.name!r} returned status 'solved' without x")
+            # x @ x is NaN/inf iff some entry is (or |x| > 1e154, equally unusable).
+            if not isfinite(float(sol.x @ sol.x)):
+                sol.status = "numerical_error"
+                sol.extras["message"] = "the solver reported success with a non-finite x"
         sol.time_limit_exceeded = limit is not None and t1 - t_solve > limit
         sol.solve_time_s = t1 - t0
         sol.setup_time_s = setup_time

@@ -34,7 +34,7 @@ the solve (``QPSolution.time_limit_exceeded``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -105,9 +105,56 @@ def _sparsity(pattern: Pattern) -> ca.Sparsity:
 
 
 class _Workspace:
-    __slots__ = ("solver", "buf", "eval", "P_pat", "A_pat", "inputs", "outputs", "h", "g",
-                 "a", "lba", "uba", "lbx", "ubx", "x0", "lam_x0", "lam_a0", "x", "cost",
-                 "lam_a", "lam_x", "solved_once", "time_limit_s")
+    """One CasADi conic solver, its buffer and the arrays bound into it (per structure)."""
+
+    __slots__ = (
+        "A_pat",
+        "P_pat",
+        "a",
+        "buf",
+        "cost",
+        "eval",
+        "g",
+        "h",
+        "inputs",
+        "lam_a",
+        "lam_a0",
+        "lam_x",
+        "lam_x0",
+        "lba",
+        "lbx",
+        "outputs",
+        "solved_once",
+        "solver",
+        "time_limit_s",
+        "uba",
+        "ubx",
+        "x",
+        "x0",
+    )
+    solver: ca.Function
+    buf: Any                     # casadi.FunctionBuffer
+    eval: Callable[[], Any]      # evaluates buf
+    P_pat: Pattern
+    A_pat: Pattern
+    inputs: dict[str, np.ndarray]
+    outputs: dict[str, np.ndarray]
+    h: np.ndarray                # inputs: nonzeros of P and A, q, bounds, warm start
+    g: np.ndarray
+    a: np.ndarray
+    lba: np.ndarray
+    uba: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    x0: np.ndarray
+    lam_x0: np.ndarray
+    lam_a0: np.ndarray
+    x: np.ndarray                # outputs
+    cost: np.ndarray
+    lam_a: np.ndarray
+    lam_x: np.ndarray
+    solved_once: bool
+    time_limit_s: float | None   # the limit the solver was built with (TIME_LIMIT_PLUGINS)
 
 
 class CasADiBackend(Backend):
@@ -127,7 +174,7 @@ class CasADiBackend(Backend):
     """
 
     name = "casadi"
-    defaults = {"plugin": "daqp", "plugin_options": {}, "reuse_solution": False}
+    defaults: ClassVar[dict[str, Any]] = {"plugin": "daqp", "plugin_options": {}, "reuse_solution": False}
 
     def _fits(self, ws: _Workspace, problem: QPProblem) -> bool:
         return ws.P_pat.fits(problem.P) and ws.A_pat.fits(problem.A)
@@ -234,5 +281,5 @@ def _bound_arrays(names: list[str], nnz: Callable[[int], int],
         arr = np.zeros(nnz(i))
         arrays[name] = arr
         if arr.size:
-            bind(i, memoryview(arr))
+            bind(i, arr.data)  # the array's own buffer (a memoryview): zero-copy
     return arrays

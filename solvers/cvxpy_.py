@@ -32,13 +32,13 @@ iterations ran; ``x`` then holds the last interior-point iterate.
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import clarabel  # noqa: F401  (the solver; imported so a missing one is reported)
 import cvxpy as cp
 import numpy as np
 
-from solvers.base import Backend, structure_key, WarmStart
+from solvers.base import Backend, WarmStart, structure_key
 from solvers.problem import QPProblem, QPSolution
 
 #: CVXPY statuses -> ours (``user_limit`` is decided in ``_solve``; anything not
@@ -54,9 +54,55 @@ _STATUS = {
 
 
 class _Workspace:
-    __slots__ = ("problem", "x", "F", "q", "rows", "sel_u", "sel_l", "A", "u", "l",
-                 "idx_lb", "idx_ub", "lb", "ub", "cons_u", "cons_l", "cons_lb", "cons_ub",
-                 "cones", "cone_cons", "dropped")
+    """One parametrised ``cvxpy.Problem`` and its parameters (one per structure).
+
+    A parameter or constraint is None when the structure has no such rows.
+    """
+
+    __slots__ = (
+        "A",
+        "F",
+        "cone_cons",
+        "cones",
+        "cons_l",
+        "cons_lb",
+        "cons_u",
+        "cons_ub",
+        "dropped",
+        "idx_lb",
+        "idx_ub",
+        "l",
+        "lb",
+        "problem",
+        "q",
+        "rows",
+        "sel_l",
+        "sel_u",
+        "u",
+        "ub",
+        "x",
+    )
+    problem: cp.Problem
+    x: cp.Variable
+    F: cp.Parameter              # P = F'F
+    q: cp.Parameter
+    rows: np.ndarray             # kept rows of A (the others are replaced by cones)
+    sel_u: np.ndarray            # kept rows with a finite upper / lower side
+    sel_l: np.ndarray
+    A: cp.Parameter | None
+    u: cp.Parameter | None
+    l: cp.Parameter | None
+    idx_lb: np.ndarray           # variables with a finite lower / upper bound
+    idx_ub: np.ndarray
+    lb: cp.Parameter | None
+    ub: cp.Parameter | None
+    cons_u: cp.Constraint | None
+    cons_l: cp.Constraint | None
+    cons_lb: cp.Constraint | None
+    cons_ub: cp.Constraint | None
+    cones: list[tuple[cp.Parameter, cp.Parameter, cp.Parameter]]
+    cone_cons: list[cp.Constraint]
+    dropped: np.ndarray          # (m,) bool: rows dropped for a cone
 
 
 #: An eigenvalue of P below -_PSD_TOL * max|eigenvalue| means P is not PSD (eigh's
@@ -98,8 +144,10 @@ class CVXPYBackend(Backend):
 
     name = "cvxpy"
     supports_cones = True
-    defaults = {"use_cones": True, "tol": 1e-12, "tol_feas": 1e-10, "max_iter": 200,
-                "solver_options": {}}
+    defaults: ClassVar[dict[str, Any]] = {
+        "use_cones": True, "tol": 1e-12, "tol_feas": 1e-10, "max_iter": 200,
+        "solver_options": {},
+    }
 
     def _dropped(self, problem: QPProblem) -> np.ndarray:
         dropped = np.zeros(problem.m, dtype=bool)
@@ -110,7 +158,9 @@ class CVXPYBackend(Backend):
         return dropped
 
     def _key(self, problem: QPProblem) -> Any:
-        fin = lambda v: None if v is None else np.isfinite(v).tobytes()  # noqa: E731
+        def fin(v: np.ndarray | None) -> bytes | None:
+            return None if v is None else np.isfinite(v).tobytes()
+
         cones = (tuple(c.F.shape for c in problem.cones)
                  if self.options["use_cones"] else ())
         return (structure_key(problem), fin(problem.l), fin(problem.u), fin(problem.lb),
@@ -133,6 +183,7 @@ class CVXPYBackend(Backend):
         fin_l = np.isfinite(problem.l[ws.rows])
         ws.sel_u, ws.sel_l = np.flatnonzero(fin_u), np.flatnonzero(fin_l)
         ws.cons_u = ws.cons_l = ws.cons_lb = ws.cons_ub = None
+        ws.A = ws.u = ws.l = ws.lb = ws.ub = None
         if ws.rows.size and (ws.sel_u.size or ws.sel_l.size):
             ws.A = cp.Parameter((ws.rows.size, n))
             v = cp.Variable(ws.rows.size)
@@ -181,19 +232,20 @@ class CVXPYBackend(Backend):
                            f"{rel_min:.3e} x the largest magnitude)"})
         ws.F.value = F
         ws.q.value = problem.q
-        if ws.cons_u is not None or ws.cons_l is not None:
+        if ws.A is not None:
             ws.A.value = problem.A[ws.rows]
-            rows_u, rows_l = ws.rows[ws.sel_u], ws.rows[ws.sel_l]
-            if ws.cons_u is not None:
-                ws.u.value = problem.u[rows_u]
-            if ws.cons_l is not None:
-                ws.l.value = problem.l[rows_l]
-        if ws.cons_lb is not None:
+        if ws.u is not None:
+            ws.u.value = problem.u[ws.rows[ws.sel_u]]
+        if ws.l is not None:
+            ws.l.value = problem.l[ws.rows[ws.sel_l]]
+        # (problem.lb / ub are not None whenever the workspace has the parameter: the
+        # structure key includes which bounds are finite.)
+        if ws.lb is not None and problem.lb is not None:
             ws.lb.value = problem.lb[ws.idx_lb]
-        if ws.cons_ub is not None:
+        if ws.ub is not None and problem.ub is not None:
             ws.ub.value = problem.ub[ws.idx_ub]
-        for (F, g, r), cone in zip(ws.cones, problem.cones):
-            F.value, g.value, r.value = cone.F, cone.g, float(cone.r)
+        for (F_c, g_c, r_c), cone in zip(ws.cones, problem.cones):
+            F_c.value, g_c.value, r_c.value = cone.F, cone.g, float(cone.r)
         tol = self.options["tol"]
         settings = {"tol_gap_abs": tol, "tol_gap_rel": tol,
                     "tol_feas": self.options["tol_feas"],

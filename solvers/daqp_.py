@@ -24,7 +24,7 @@ previous solve's point).
 from __future__ import annotations
 
 from math import isfinite
-from typing import Any
+from typing import Any, ClassVar
 
 import daqp
 import numpy as np
@@ -50,9 +50,44 @@ _WARM_TOL = 1e-9
 
 
 class _Workspace:
-    __slots__ = ("model", "ms", "P", "A", "f", "bu", "bl", "bu_rows", "bl_rows",
-                 "bu_box", "bl_box", "P_bytes", "A_bytes", "zeros_sense", "ready", "settings",
-                 "time_limit")
+    """One ``daqp.Model`` and the arrays it reads (one per structure)."""
+
+    __slots__ = (
+        "A",
+        "A_bytes",
+        "P",
+        "P_bytes",
+        "bl",
+        "bl_box",
+        "bl_rows",
+        "bu",
+        "bu_box",
+        "bu_rows",
+        "f",
+        "model",
+        "ms",
+        "ready",
+        "settings",
+        "time_limit",
+        "zeros_sense",
+    )
+    model: Any                   # daqp.Model
+    ms: int                      # simple bounds DAQP holds (n, or 0 without bounds)
+    P: np.ndarray
+    A: np.ndarray
+    f: np.ndarray
+    bu: np.ndarray               # (ms + m,) DAQP's bound vectors: simple bounds, then rows
+    bl: np.ndarray
+    bu_rows: np.ndarray          # views into bu, bl
+    bl_rows: np.ndarray
+    bu_box: np.ndarray
+    bl_box: np.ndarray
+    P_bytes: bytes
+    A_bytes: bytes
+    zeros_sense: np.ndarray
+    ready: bool                  # set up successfully (else set up again on the next solve)
+    settings: dict[str, Any]
+    time_limit: float            # DAQP's time_limit setting in s (0: none)
 
     def __init__(self, ms: int):
         self.ms = ms
@@ -83,7 +118,7 @@ class DAQPBackend(Backend):
     """
 
     name = "daqp"
-    defaults = {
+    defaults: ClassVar[dict[str, Any]] = {
         "primal_tol": 1e-9,
         "dual_tol": 1e-12,
         "iter_limit": 1000,

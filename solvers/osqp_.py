@@ -39,9 +39,8 @@ is not bounded by it.
 """
 from __future__ import annotations
 
-from typing import Any
-
 from math import isfinite
+from typing import Any, ClassVar
 
 import numpy as np
 import osqp
@@ -77,9 +76,54 @@ _POLISH_TOL = 1e-9       # relative feasibility / multiplier-sign slack of the p
 
 
 class _Workspace:
-    __slots__ = ("solver", "wrapper", "n", "m", "nb", "bidx", "P_pat", "A_pat", "a_pos",
-                 "Ax", "Px_bytes", "A_bytes", "l", "u", "l_box", "u_box", "l_rows",
-                 "u_rows", "inf", "time_limit_s", "S", "failure")
+    """One OSQP solver and the index maps that feed it (one per structure)."""
+
+    __slots__ = (
+        "A_bytes",
+        "A_pat",
+        "Ax",
+        "P_pat",
+        "Px_bytes",
+        "S",
+        "a_pos",
+        "bidx",
+        "failure",
+        "inf",
+        "l",
+        "l_box",
+        "l_rows",
+        "m",
+        "n",
+        "nb",
+        "solver",
+        "time_limit_s",
+        "u",
+        "u_box",
+        "u_rows",
+        "wrapper",
+    )
+    solver: Any                  # osqp.ext_builtin.OSQPSolver (None after a failed setup)
+    wrapper: Any                 # osqp.OSQP
+    n: int
+    m: int
+    nb: int                      # variables with a finite simple bound (identity rows)
+    bidx: np.ndarray             # (nb,) their indices
+    P_pat: Pattern
+    A_pat: Pattern
+    a_pos: np.ndarray            # positions of A's entries in the stacked data vector
+    Ax: np.ndarray               # data vector of [I_b; A] (CSC)
+    Px_bytes: bytes
+    A_bytes: bytes
+    l: np.ndarray                # (nb + m,) bounds of [I_b; A]
+    u: np.ndarray
+    l_box: np.ndarray            # views into l, u
+    u_box: np.ndarray
+    l_rows: np.ndarray
+    u_rows: np.ndarray
+    inf: float                   # OSQP_INFTY
+    time_limit_s: float | None   # the limit OSQP's settings hold
+    S: np.ndarray                # dense [I_b; A] for the polish
+    failure: dict[str, str] | None  # why setup or an update failed (rebuild next time)
 
 
 class OSQPBackend(Backend):
@@ -104,7 +148,7 @@ class OSQPBackend(Backend):
     """
 
     name = "osqp"
-    defaults = {
+    defaults: ClassVar[dict[str, Any]] = {
         "eps_abs": 1e-6,
         "eps_rel": 1e-6,
         "polishing": True,
@@ -306,7 +350,7 @@ class OSQPBackend(Backend):
             if info:
                 return None
             yp = np.zeros(ys.shape[0])
-            lo = ya = None
+            signs_ok = True
         else:
             idx = np.flatnonzero(active)
             k = idx.shape[0]
@@ -325,16 +369,14 @@ class OSQPBackend(Backend):
             xp, ya = sol[:n], sol[n:]
             yp = np.zeros(ys.shape[0])
             yp[idx] = ya
+            sign_tol = _POLISH_TOL * (1.0 + float(np.abs(ya).max()))
+            signs_ok = not ((ya[lo] > sign_tol).any() or (ya[~lo] < -sign_tol).any())
         # The polished point is exact for its active set: a wrong guess shows as a
         # clear violation, so the acceptance tolerance is tight and independent of eps.
         vp = S @ xp
         tol = _POLISH_TOL * (1.0 + float(np.abs(vp).max(initial=0.0)))
-        if ((vp - ws.l) < -tol).any() or ((vp - ws.u) > tol).any():
+        if not signs_ok or ((vp - ws.l) < -tol).any() or ((vp - ws.u) > tol).any():
             return None
-        if ya is not None:
-            sign_tol = _POLISH_TOL * (1.0 + float(np.abs(ya).max()))
-            if (ya[lo] > sign_tol).any() or (ya[~lo] < -sign_tol).any():
-                return None
         if not isfinite(float(xp @ xp)):
             return None
         return xp, yp

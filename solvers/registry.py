@@ -32,7 +32,7 @@ _REQUIREMENTS: dict[str, tuple[tuple[str, ...], str]] = {
 BACKENDS: tuple[str, ...] = tuple(_REQUIREMENTS)
 DEFAULT_BACKEND = "daqp"
 
-_INSTANCES: dict[tuple, Backend] = {}
+_INSTANCES: dict[tuple[Any, ...], Backend] = {}
 
 
 def _installed(package: str) -> bool:

@@ -38,7 +38,7 @@ def test_no_active_constraint_equals_exact_optimum(case, backend, w):
 PER_WINDOW = 2
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _exact_solutions(w: int):
     """Seeded problems of window ``w`` with their exact solutions, computed once per
     session (the CVXPY guess costs ~0.1 s per new structure)."""
