@@ -128,10 +128,15 @@ class CVXPYBackend(Backend):
     use_cones : bool
         Impose ``problem.cones`` exactly (True, default) or use the linear rows.
     tol : float
-        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_ktratio``. 1e-12:
+        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_ktratio``. 1e-13:
         an objective-gap tolerance ``g`` leaves an error of order
-        ``sqrt(g / lambda_min(P))`` in ``x``, and PPC objectives are ~1e-5
-        (mm-scale residuals), so 1e-10 left 1e-8 relative error in x.
+        ``sqrt(g / lambda_min(P))`` in ``x``, and PPC objectives are tiny (mm-scale
+        residuals). Measured on the 520 unconstrained PPC problems of the agreement
+        test (|x| ~ 3e-3) against native DAQP (the exact optimum there): worst
+        relative error 1.2e-6 at 1e-12 (over SPEC §5's 1e-6), 1.6e-7 at 1e-13, all
+        520 solved, one more iteration (median 9 vs 8). 1e-14 (1.2e-8) made
+        Clarabel end "AlmostSolved" on a 3-variable cone problem; 1e-13 solved it
+        and 200 of 200 PPC cone problems.
     tol_feas : float
         Clarabel's ``tol_feas`` (relative primal/dual feasibility). 1e-10: at 1e-12
         Clarabel ended "AlmostSolved" (``numerical_error`` here) on 2 of 60 PPC
@@ -145,7 +150,7 @@ class CVXPYBackend(Backend):
     name = "cvxpy"
     supports_cones = True
     defaults: ClassVar[dict[str, Any]] = {
-        "use_cones": True, "tol": 1e-12, "tol_feas": 1e-10, "max_iter": 200,
+        "use_cones": True, "tol": 1e-13, "tol_feas": 1e-10, "max_iter": 200,
         "solver_options": {},
     }
 
@@ -251,14 +256,15 @@ class CVXPYBackend(Backend):
                     "tol_feas": self.options["tol_feas"],
                     "tol_ktratio": tol, "max_iter": self.options["max_iter"],
                     **self.options["solver_options"]}
-        # Always set: CVXPY may keep the Clarabel solver between solves, and a
-        # limit left over from an earlier call would stay in force.
         settings["time_limit"] = float("inf") if time_limit_s is None else float(time_limit_s)
         try:
             with warnings.catch_warnings():
                 # "Solution may be inaccurate": reported as a status instead.
                 warnings.simplefilter("ignore", UserWarning)
-                ws.problem.solve(solver=cp.CLARABEL, **settings)
+                # warm_start=False: a fresh Clarabel solver every time. CVXPY's default
+                # updates its cached solver in place, which made the answer depend on
+                # the workspace's history (4.8e-13 off a fresh solve of the same problem).
+                ws.problem.solve(solver=cp.CLARABEL, warm_start=False, **settings)
         except cp.error.SolverError as exc:
             return QPSolution("numerical_error", None, extras={"exception": repr(exc)})
         stats = ws.problem.solver_stats

@@ -212,7 +212,7 @@ def equality_optimum(problem: QPProblem) -> np.ndarray:
 class ExactReference:
     """The exact optimum, trusted independently of any backend's tolerance.
 
-    CVXPY/Clarabel at 1e-12 (on the linear rows) only *guesses* the active set; the
+    CVXPY/Clarabel at 1e-13 (on the linear rows) only *guesses* the active set; the
     answer is the KKT solution on that set, solved with LAPACK and accepted only if
     it verifies (``qp_factory.exact_solution``). So the cvxpy row of the table is
     compared with an exact solution, not with itself.

@@ -49,9 +49,9 @@ def _exact_solutions(w: int):
         problem = active_qp(rng, w)
         exact = reference.solve(problem)
         # The guessing solver is itself checked against the exact point (measured worst
-        # 1.5e-10 over 90 such problems; it is the table's cvxpy row that holds it to 1e-8).
+        # 4.7e-11 over 90 such problems; the table's cvxpy row holds it to 1e-8).
         guess = reference.guesser.solve(problem)
-        np.testing.assert_allclose(guess.x, exact.x, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(guess.x, exact.x, atol=1e-10, rtol=0)
         out.append((problem, exact))
     return out
 

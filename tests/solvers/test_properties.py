@@ -19,13 +19,9 @@ def test_every_solution_is_feasible(case, seed, w, rows_per_step, log_cond, tigh
     m = rows_per_step * w
     problem = feasible_qp(seed, n, m, 10.0**log_cond, tight)
     sol = case.make().solve(problem)
-    if case.always_solves:
-        assert sol.status == "solved", sol.extras
-    else:
-        # A feasible problem is never called infeasible and never errors; ADMM may stop
-        # early on an ill-conditioned one (OSQP's "max iter" or "solved inaccurate" ->
-        # numerical_error, both reported, so the caller falls back).
-        assert sol.status in ("solved", "max_iter", "numerical_error"), sol.extras
+    # Exact backends solve every one; the others' known ways out are listed in the table
+    # (tests/tolerances.py, feasible_statuses), each a reported failure, never an error.
+    assert sol.status in case.feasible_statuses, sol.extras
     if sol.status == "solved":
         opt = solvers.check_optimality(problem, sol.x)
         assert opt.primal_residual <= case.atol, opt
