@@ -25,6 +25,12 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    for flag, value in (("--count", args.count), ("--workers", args.workers), ("--shard-size", args.shard_size),
+                        ("--camera-size", args.camera_size)):
+        if value < 1:
+            raise SystemExit(f"movebench demos: {flag}: expected an int >= 1, got {value}")
+    if args.seed_offset < 0:
+        raise SystemExit(f"movebench demos: --seed-offset: expected an int >= 0, got {args.seed_offset}")
     summaries = generate_many(
         parse_env_ids(args.envs), args.count, args.out, workers=args.workers,
         obs_mode=args.obs_mode, camera_size_px=args.camera_size, shard_size=args.shard_size,

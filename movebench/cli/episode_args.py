@@ -11,11 +11,22 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
-from movebench.evaluation.spec import MAX_STEPS, EvalSpec
+from movebench.evaluation.spec import MAX_STEPS, EvalSpec, SpecError
 from movebench.wrappers import WRAPPER_NAMES
 
 #: The comparison methods of the paper, in its table order (``--wrappers all``).
 ALL_WRAPPERS: tuple[str, ...] = WRAPPER_NAMES
+
+
+#: :class:`~movebench.evaluation.spec.EvalSpec` field -> the flag that sets it (error messages).
+FLAGS: dict[str, str] = {"policy": "--policy", "wrappers": "--wrappers", "envs": "--envs", "trials": "--trials",
+                         "seed_offset": "--seed-offset", "delay_steps": "--delay", "timing": "--timing",
+                         "velocity": "--velocity", "max_steps": "--max-steps", "ppc": "--ppc"}
+
+
+def spec_error_exit(command: str, exc: SpecError) -> SystemExit:
+    """One line naming the flag behind a bad spec field: ``movebench eval: --delay: ...``."""
+    return SystemExit(f"movebench {command}: {FLAGS.get(exc.field, exc.field)}: {exc.message}")
 
 
 def _wrappers(spec: str) -> tuple[str, ...]:
@@ -79,5 +90,5 @@ def spec_from_args(args: argparse.Namespace, envs: Sequence[str], trials: int, *
         return EvalSpec(policy=args.policy, wrappers=_wrappers(args.wrappers), envs=tuple(envs), trials=trials,
                         seed_offset=seed_offset, delay_steps=args.delay, timing=args.timing, velocity=args.velocity,
                         max_steps=args.max_steps, keep_trajectory=not args.no_trajectory, ppc=args.ppc)
-    except ValueError as exc:
-        raise SystemExit(f"movebench {command}: {exc}") from exc
+    except SpecError as exc:
+        raise spec_error_exit(command, exc) from exc

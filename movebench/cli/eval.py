@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 
 from movebench.cli.common import parse_env_ids
-from movebench.cli.episode_args import add_episode_args, spec_from_args
+from movebench.cli.episode_args import add_episode_args, spec_error_exit, spec_from_args
 from movebench.evaluation.executors import Executor, make_executor
+from movebench.evaluation.results import ResultsError
 from movebench.evaluation.runner import run_eval
+from movebench.evaluation.spec import SpecError
 from movebench.reporting.outputs import write_outputs
 
 
@@ -38,7 +40,12 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     executor = executor_from_args(args)  # a bad --executor combination fails before anything loads
     spec = spec_from_args(args, parse_env_ids(args.envs), args.trials, seed_offset=args.seed_offset)
-    records = run_eval(spec, args.out, executor=executor, progress=not args.quiet)
+    try:
+        records = run_eval(spec, args.out, executor=executor, progress=not args.quiet)
+    except SpecError as exc:  # e.g. a checkpoint folder that holds no loadable policy
+        raise spec_error_exit("eval", exc) from exc
+    except ResultsError as exc:  # a results file of another configuration, locked or corrupt
+        raise SystemExit(f"movebench eval: --out: {exc}") from exc
     print(write_outputs(records, args.out))
     return 0
 

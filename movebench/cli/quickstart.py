@@ -15,8 +15,9 @@ import argparse
 import sys
 
 from movebench.cli.common import parse_env_ids
+from movebench.cli.episode_args import spec_error_exit
 from movebench.evaluation.runner import run_eval
-from movebench.evaluation.spec import EvalSpec
+from movebench.evaluation.spec import EvalSpec, SpecError
 from movebench.reporting.outputs import write_outputs
 
 DEMO_ENVS = "Static,MovingHard,AccelHard,Teleport"
@@ -36,8 +37,13 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    spec = EvalSpec(policy="scripted", wrappers=("open_loop", "ppc_auto"), envs=tuple(parse_env_ids(args.envs)),
-                    trials=args.trials)
+    try:
+        spec = EvalSpec(policy="scripted", wrappers=("open_loop", "ppc_auto"), envs=tuple(parse_env_ids(args.envs)),
+                        trials=args.trials)
+    except SpecError as exc:
+        raise spec_error_exit("quickstart", exc) from exc
+    if args.workers < 1:
+        raise SystemExit(f"movebench quickstart: --workers: expected an int >= 1, got {args.workers}")
     records = run_eval(spec, args.out, workers=args.workers)
     print(write_outputs(records, args.out))
     print(f"(report, plots and per-episode results in {args.out}/)")

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from movebench.envs import register_envs
 
@@ -20,6 +21,11 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from mani_skill.trajectory import replay_trajectory  # function-level: the simulator
 
+    traj = Path(args.traj_path)
+    for f in (traj, traj.with_suffix(".json")):
+        if not f.is_file():
+            raise SystemExit(f"movebench replay: traj_path: no such file {str(f)!r} (a trajectory is a .h5 "
+                             f"file with its .json beside it)")
     register_envs()  # before ManiSkill looks the ids up
     replay_trajectory.main(replay_trajectory.parse_args(["--traj-path", args.traj_path, *args.rest]))
     return 0

@@ -10,6 +10,7 @@ check after it is :func:`movebench.evaluation.rollout.evaluate`.
 from __future__ import annotations
 
 import argparse
+import re
 import json
 import sys
 from dataclasses import asdict
@@ -69,6 +70,19 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true")
 
 
+#: Config fields whose flag is not ``--field-name``.
+_FIELD_FLAGS = {"use_instruction": "--no-instruction"}
+
+
+def _flag_message(message: str) -> str:
+    """``"TrainConfig.epochs: expected ..."`` -> ``"--epochs: expected ..."`` (the flag the user typed)."""
+    m = re.match(r"(?:TrainConfig|BCConfig)\.(\w+): ", message)
+    if m is None:
+        return message
+    field = m.group(1)
+    return f"{_FIELD_FLAGS.get(field, '--' + field.replace('_', '-'))}: {message[m.end():]}"
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the ``train`` subcommand from parsed arguments; returns the exit code."""
     log = None if args.quiet else print
@@ -82,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                          val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)
         episodes = load_episodes(args.demos)
     except ValueError as e:
-        raise SystemExit(f"movebench train: {e}") from None
+        raise SystemExit(f"movebench train: {_flag_message(str(e))}") from None
     out = Path(args.out)
     weak_epoch = args.weak_epoch if args.weak_epoch is not None else max(1, tc.epochs // 10)
     result = train_policy(episodes, config, tc, snapshot_epochs=[weak_epoch] if weak_epoch > 0 else [], log=log)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from movebench.cli.common import parse_env_ids
-from movebench.cli.episode_args import ALL_WRAPPERS, add_episode_args, spec_from_args
+from movebench.cli.episode_args import ALL_WRAPPERS, add_episode_args, spec_error_exit, spec_from_args
 from movebench.reporting.video import (
     DEFAULT_SIZE_PX,
     VideoRenderer,
@@ -19,6 +19,7 @@ from movebench.reporting.video import (
     compare_with_results,
     key_frame_strip,
 )
+from movebench.evaluation.spec import SpecError
 from movebench.reporting.video_frames import FPS, write_png
 
 
@@ -60,14 +61,21 @@ def run(args) -> int:
         raise SystemExit(f"--check: {args.check!r} is not a folder (expected a 'movebench eval' results folder)")
     try:
         size_px = _check_size(args.size)
-        _check_fps(args.fps)
-        if args.strip < 0:
-            raise ValueError(f"strip: expected an int >= 0 (key frames), got {args.strip}")
     except ValueError as exc:
-        raise SystemExit(f"movebench video: {exc}") from None
+        raise SystemExit(f"movebench video: --size: {exc}") from None
+    try:
+        _check_fps(args.fps)
+    except ValueError as exc:
+        raise SystemExit(f"movebench video: --fps: {exc}") from None
+    if args.strip < 0:
+        raise SystemExit(f"movebench video: --strip: expected an int >= 0 (key frames), got {args.strip}")
     spec = spec_from_args(args, envs, trials=1)
     status = 0
-    with VideoRenderer(spec, envs[0], size_px=size_px) as renderer:
+    try:
+        renderer = VideoRenderer(spec, envs[0], size_px=size_px)
+    except SpecError as exc:  # e.g. a checkpoint folder that holds no loadable policy
+        raise spec_error_exit("video", exc) from exc
+    with renderer:
         for seed in seeds:
             res = renderer.render(seed, args.out, fps=args.fps)
             print(res.summary())

@@ -62,9 +62,9 @@ def run_eval(spec: EvalSpec, out_dir: str | os.PathLike, *, workers: int = 1, ex
     elif workers != 1:
         raise ValueError(f"workers: give the worker count to the executor ({type(executor).__name__}"
                          f"(workers=...)), not to run_eval as well; got workers={workers}")
+    probe_policy = make_policy(spec.policy)  # a bad checkpoint fails before the folder is made
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    probe_policy = make_policy(spec.policy)
     kin = XArm6Kinematics()
     files: dict[str, ResultsFile] = {}
     todo: list[EpisodeKey] = []

@@ -9,6 +9,7 @@ is the policy's name in episode keys.
 from __future__ import annotations
 
 import ast
+import inspect
 import types
 import typing
 from dataclasses import dataclass
@@ -22,11 +23,26 @@ from movebench.envs.constants import DT_S, MAX_EPISODE_STEPS
 from movebench.evaluation.results import EpisodeKey
 from movebench.wrappers import WRAPPER_NAMES
 from movebench.wrappers.latency import TIMINGS
+from movebench.wrappers.velocity import OracleVelocity, TrackerVelocity
 from ppc_opt import PPC, PPCConfig
 from ppc_opt.validation import backend
 
 MAX_STEPS = MAX_EPISODE_STEPS
 """Env steps per evaluation episode (protocol, SPEC §7): the env's episode cap, 200."""
+
+
+#: Policy kinds of :attr:`EvalSpec.policy` and whether each takes a ``:PATH``.
+POLICY_KINDS: dict[str, bool] = {"scripted": False, "bc": True, "lerobot": True}
+
+
+class SpecError(ValueError):
+    """A bad :class:`EvalSpec` field. ``field`` names it (the CLI turns it into its
+    flag, e.g. ``delay_steps`` -> ``--delay``); ``message`` says what was expected."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
 
 
 @dataclass(frozen=True)
@@ -80,21 +96,24 @@ class EvalSpec:
     def __post_init__(self) -> None:
         for w in self.wrappers:
             if w not in WRAPPER_NAMES:
-                raise ValueError(f"wrappers: {w!r} is not one of {WRAPPER_NAMES}")
+                raise SpecError("wrappers", f"{w!r} is not one of {WRAPPER_NAMES}")
         if self.trials < 1:
-            raise ValueError(f"trials: expected an int >= 1, got {self.trials}")
+            raise SpecError("trials", f"expected an int >= 1, got {self.trials}")
         if self.delay_steps < 0:
-            raise ValueError(f"delay_steps: expected an int >= 0 (env steps), got {self.delay_steps}")
+            raise SpecError("delay_steps", f"expected an int >= 0 (env steps), got {self.delay_steps}")
         if self.timing not in TIMINGS:
-            raise ValueError(f"timing: expected one of {TIMINGS}, got {self.timing!r}")
+            raise SpecError("timing", f"expected one of {TIMINGS}, got {self.timing!r}")
         if self.max_steps < 1:
-            raise ValueError(f"max_steps: expected an int >= 1 (env steps), got {self.max_steps}")
-        parse_velocity(self.velocity)  # validates
+            raise SpecError("max_steps", f"expected an int >= 1 (env steps), got {self.max_steps}")
+        if self.seed_offset < 0:
+            raise SpecError("seed_offset", f"expected an int >= 0, got {self.seed_offset}")
+        check_policy_spec(self.policy)
+        make_velocity(self.velocity)  # validates the source's parameters too
         ppc_config(self.ppc)  # validates
         ids = register_envs()  # imports the simulator (SAPIEN, ManiSkill)
         unknown = [e for e in self.envs if e not in gym.registry]
         if unknown:
-            raise ValueError(f"envs: {unknown} are not registered; MoveBench ids: {list(ids)}")
+            raise SpecError("envs", f"{unknown} are not registered; MoveBench ids: {list(ids)}")
 
     def keys(self, wrapper: str) -> list[EpisodeKey]:
         pname = policy_name(self.policy)
@@ -107,17 +126,52 @@ def parse_velocity(spec: str) -> tuple[str, dict[str, float]]:
     """``"oracle"`` / ``"oracle:sigma_v=0.1"`` / ``"tracker:sigma_p_m=0.002"`` -> (kind, kwargs)."""
     kind, _, rest = spec.partition(":")
     if kind not in ("oracle", "tracker"):
-        raise ValueError(f"velocity: expected 'oracle[:k=v,...]' or 'tracker[:k=v,...]', got {spec!r}")
+        raise SpecError("velocity", f"expected 'oracle[:k=v,...]' or 'tracker[:k=v,...]', got {spec!r}")
     kwargs: dict[str, float] = {}
     for item in filter(None, rest.split(",")):
         k, eq, v = item.partition("=")
         if not eq:
-            raise ValueError(f"velocity: expected key=value pairs after ':', got {item!r} in {spec!r}")
+            raise SpecError("velocity", f"expected key=value pairs after ':', got {item!r} in {spec!r}")
         try:
             kwargs[k.strip()] = float(v)
         except ValueError:
-            raise ValueError(f"velocity: {k.strip()}={v!r} is not a number in {spec!r}") from None
+            raise SpecError("velocity", f"{k.strip()}={v!r} is not a number in {spec!r}") from None
     return kind, kwargs
+
+
+def make_velocity(spec: str) -> OracleVelocity | TrackerVelocity:
+    """The velocity source of ``spec`` (:func:`parse_velocity`), its parameters checked.
+
+    Raises
+    ------
+    SpecError
+        ``field="velocity"``: an unknown source or parameter, or a bad value.
+    """
+    kind, kwargs = parse_velocity(spec)
+    cls = OracleVelocity if kind == "oracle" else TrackerVelocity
+    try:
+        return cls(**kwargs)
+    except TypeError:
+        known = sorted(p for p in inspect.signature(cls).parameters)
+        raise SpecError("velocity", f"unknown parameter in {spec!r}; {kind} takes {known}") from None
+    except ValueError as exc:
+        raise SpecError("velocity", f"{exc} (in {spec!r})") from exc
+
+
+def check_policy_spec(spec: str) -> None:
+    """Check the form of a policy spec and that its checkpoint folder exists (loading is
+    :func:`movebench.evaluation.worker.make_policy`'s).
+
+    Raises
+    ------
+    SpecError
+        ``field="policy"``.
+    """
+    kind, sep, path = spec.partition(":")
+    if kind not in POLICY_KINDS or POLICY_KINDS[kind] != bool(path) or (sep and not path):
+        raise SpecError("policy", f"expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
+    if path and not Path(path).is_dir():
+        raise SpecError("policy", f"{spec!r}: no checkpoint folder at {path!r}")
 
 
 #: What an evaluation changes in :class:`ppc_opt.PPCConfig`'s deployment defaults.
@@ -165,8 +219,9 @@ def parse_ppc_overrides(spec: str) -> dict[str, Any]:
 
     Raises
     ------
-    ValueError
-        A pair without ``=``, an unknown or repeated field, or a value of the wrong kind.
+    SpecError
+        ``field="ppc"``: a pair without ``=``, an unknown or repeated field, or a value
+        of the wrong kind.
     """
     hints = typing.get_type_hints(PPCConfig)
     out: dict[str, Any] = {}
@@ -174,17 +229,17 @@ def parse_ppc_overrides(spec: str) -> dict[str, Any]:
         k, eq, v = item.partition("=")
         k, v = k.strip(), v.strip()
         if not eq or not k:
-            raise ValueError(f"ppc: expected key=value pairs, got {item!r} in {spec!r}")
+            raise SpecError("ppc", f"expected key=value pairs, got {item!r} in {spec!r}")
         if k not in hints:
-            raise ValueError(f"ppc: {k!r} is not a PPCConfig field; fields: {sorted(hints)}")
+            raise SpecError("ppc", f"{k!r} is not a PPCConfig field; fields: {sorted(hints)}")
         if k in out:
-            raise ValueError(f"ppc: {k} is given twice in {spec!r}")
+            raise SpecError("ppc", f"{k} is given twice in {spec!r}")
         literal = {"none": "None", "true": "True", "false": "False"}.get(v.lower(), v)
         try:
             value = ast.literal_eval(literal)
         except (ValueError, SyntaxError):
             if not _accepts_str(hints[k]):
-                raise ValueError(f"ppc: {k}: expected a value of type {hints[k]}, got {v!r}") from None
+                raise SpecError("ppc", f"{k}: expected a value of type {hints[k]}, got {v!r}") from None
             value = v
         if hints[k] is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
@@ -201,8 +256,8 @@ def ppc_config(spec: str = "") -> PPCConfig:
 
     Raises
     ------
-    ValueError
-        Naming the field (message prefix ``ppc:``).
+    SpecError
+        ``field="ppc"``, the message naming the PPCConfig field.
     """
     overrides = parse_ppc_overrides(spec)
     try:
@@ -210,11 +265,11 @@ def ppc_config(spec: str = "") -> PPCConfig:
         PPC(cfg)  # validates every field
         backend(cfg.backend)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"ppc: {exc}") from exc
+        raise SpecError("ppc", str(exc)) from exc
     if cfg.dt_s != DT_S:
-        raise ValueError(f"ppc: dt_s: fixed by the env's control period {DT_S} s, got {cfg.dt_s}")
+        raise SpecError("ppc", f"dt_s: fixed by the env's control period {DT_S} s, got {cfg.dt_s}")
     if len(cfg.qdot_max_radps) != 6:
-        raise ValueError(f"ppc: qdot_max_radps: expected 6 values (rad/s, one per xArm6 joint), "
+        raise SpecError("ppc", f"qdot_max_radps: expected 6 values (rad/s, one per xArm6 joint), "
                          f"got {len(cfg.qdot_max_radps)}")
     return cfg
 

@@ -2,8 +2,8 @@
 
 Every executor (:mod:`movebench.evaluation.executors`) holds one
 :class:`EpisodeWorker` per worker process, built with :func:`make_worker`;
-:func:`make_policy`, :func:`make_env`, :func:`build_wrapper` and
-:func:`make_velocity` turn the strings of an :class:`~movebench.evaluation.spec.EvalSpec`
+:func:`make_policy`, :func:`make_env`, :func:`build_wrapper` (with
+:func:`~movebench.evaluation.spec.make_velocity`) turn the strings of an :class:`~movebench.evaluation.spec.EvalSpec`
 into the objects an episode runs with, and :func:`worker_fingerprint` is what must agree
 between the driver and a worker on another machine.
 """
@@ -21,11 +21,10 @@ from movebench.envs import register_envs
 from movebench.evaluation.checker import ChunkChecker
 from movebench.evaluation.episode import run_episode
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, code_version, json_safe
-from movebench.evaluation.spec import MAX_STEPS, EvalSpec, parse_velocity, ppc_config
+from movebench.evaluation.spec import MAX_STEPS, EvalSpec, SpecError, make_velocity, ppc_config
 from movebench.policies.scripted import ScriptedChunkPolicy
 from movebench.robot.kinematics import XArm6Kinematics
 from movebench.wrappers import make_wrapper
-from movebench.wrappers.velocity import OracleVelocity, TrackerVelocity
 
 
 class EpisodeWorker:
@@ -129,25 +128,26 @@ def worker_fingerprint(policy_spec: str, policy: Any) -> dict[str, Any]:
 
 
 
-def make_velocity(spec: str):
-    kind, kwargs = parse_velocity(spec)
-    return OracleVelocity(**kwargs) if kind == "oracle" else TrackerVelocity(**kwargs)
-
-
 def make_policy(spec: str):
     """Build the chunk policy named by ``spec`` (see :attr:`EvalSpec.policy`)."""
     kind, _, path = spec.partition(":")
     if kind == "scripted" and not path:
         return ScriptedChunkPolicy()
     if kind == "bc" and path:
-        from movebench.policies.bc import BCChunkPolicy  # function-level: torch
+        from movebench.policies.bc import BCChunkPolicy, CheckpointError  # function-level: torch
 
-        return BCChunkPolicy.load(path)
+        try:
+            return BCChunkPolicy.load(path)
+        except CheckpointError as exc:
+            raise SpecError("policy", f"{spec!r}: {exc}") from exc
     if kind == "lerobot" and path:
-        from movebench.policies.lerobot_ import LeRobotChunkPolicy  # function-level: lerobot, torch
+        from movebench.policies.lerobot_ import LeRobotCheckpointError, LeRobotChunkPolicy  # function-level
 
-        return LeRobotChunkPolicy.from_pretrained(path)
-    raise ValueError(f"policy: expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
+        try:
+            return LeRobotChunkPolicy.from_pretrained(path)
+        except LeRobotCheckpointError as exc:
+            raise SpecError("policy", f"{spec!r}: {exc}") from exc
+    raise SpecError("policy", f"expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
 
 
 def policy_config(spec: str, policy: Any) -> dict[str, Any]:

@@ -43,3 +43,62 @@ def test_parse_env_ids():
     assert len(parse_env_ids("all")) == 10
     with pytest.raises(SystemExit, match=r"--envs: unknown environment 'Sideways'"):
         parse_env_ids("Static,Sideways")
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--velocity", "oracle:sigma_v=-1"], "movebench eval: --velocity: sigma_v: expected a finite value >= 0"),
+    (["--velocity", "oracle:foo=1"], "movebench eval: --velocity: unknown parameter in 'oracle:foo=1'"),
+    (["--velocity", "kalman"], "movebench eval: --velocity: expected 'oracle[:k=v,...]'"),
+    (["--policy", "bc:/nonexistent"], "movebench eval: --policy: 'bc:/nonexistent': no checkpoint folder"),
+    (["--policy", "bc:docs"], "movebench eval: --policy: 'bc:docs': policy checkpoint docs: missing policy.json"),
+    (["--policy", "bc"], "movebench eval: --policy: expected 'scripted', 'bc:PATH' or 'lerobot:PATH'"),
+    (["--delay", "-1"], "movebench eval: --delay: expected an int >= 0 (env steps), got -1"),
+    (["--seed-offset", "-3"], "movebench eval: --seed-offset: expected an int >= 0, got -3"),
+    (["--trials", "0"], "movebench eval: --trials: expected an int >= 1, got 0"),
+    (["--max-steps", "0"], "movebench eval: --max-steps: expected an int >= 1 (env steps), got 0"),
+    (["--ppc", "lam=-1"], "movebench eval: --ppc: config.lam: expected a finite number > 0"),
+    (["--workers", "0"], "--workers: expected an int >= 1, got 0"),
+])
+def test_a_bad_eval_flag_ends_in_one_line_naming_it(tmp_path, flags, message):
+    from movebench.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--envs", "Static", "--trials", "1", "--out", str(tmp_path / "runs"), *flags])
+    text = str(exc.value.code)
+    assert text.startswith(message) and "\n" not in text
+    assert not (tmp_path / "runs").exists()  # refused before anything ran
+
+
+@pytest.mark.sim
+def test_resuming_a_folder_of_another_configuration_names_out(tmp_path):
+    from movebench.cli import main
+
+    out = str(tmp_path / "runs")
+    base = ["eval", "--envs", "Static", "--trials", "1", "--wrappers", "open_loop", "--max-steps", "5", "--quiet"]
+    assert main([*base, "--out", out]) == 0
+    with pytest.raises(SystemExit) as exc:
+        main([*base, "--delay", "1", "--out", out])
+    text = str(exc.value.code)
+    assert text.startswith("movebench eval: --out: ") and "refusing to resume" in text and "\n" not in text
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["demos", "--envs", "Static", "--count", "0", "--out", "OUT"], "movebench demos: --count: expected an int >= 1"),
+    (["demos", "--envs", "Static", "--count", "1", "--workers", "0", "--out", "OUT"],
+     "movebench demos: --workers: expected an int >= 1"),
+    (["replay", "OUT/none.h5"], "movebench replay: traj_path: no such file"),
+    (["quickstart", "--trials", "0", "--out", "OUT"], "movebench quickstart: --trials: expected an int >= 1"),
+    (["train", "--demos", "docs", "--out", "OUT", "--epochs", "0"], "movebench train: --epochs: expected an int >= 1"),
+    (["train", "--demos", "docs", "--out", "OUT", "--chunk-size", "0"], "movebench train: --chunk-size: "),
+    (["report", "--results", "OUT/none"], "--results: "),
+])
+def test_a_bad_flag_of_any_subcommand_ends_in_one_line_naming_it(tmp_path, argv, message):
+    from movebench.cli import main
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        main([a.replace("OUT", str(out)) for a in argv])
+    text = str(exc.value.code)
+    assert text.startswith(message) and "\n" not in text
+    assert not out.exists()

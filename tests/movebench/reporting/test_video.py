@@ -306,11 +306,13 @@ def test_bad_env_wrapper_seed_are_refused(spec, tmp_path):
     (["--env", "Nope"], "--env"),
     (["--env", "MovingHard,Teleport"], "--env: expected one"),
     (["--wrappers", "open_loop,magic"], "--wrappers"),
-    (["--size", "0"], "size_px"),
+    (["--size", "0"], "movebench video: --size: size_px"),
+    (["--fps", "0"], "movebench video: --fps: "),
+    (["--strip", "-1"], "movebench video: --strip: expected an int >= 0"),
     (["--seed", "three"], "--seed"),
-    (["--ppc", "foo=1"], "movebench video: .*'foo' is not a PPCConfig field"),
-    (["--delay", "-1"], "movebench video: delay_steps"),
-    (["--velocity", "kalman"], "movebench video: velocity"),
+    (["--ppc", "foo=1"], "movebench video: --ppc: 'foo' is not a PPCConfig field"),
+    (["--delay", "-1"], "movebench video: --delay: expected an int >= 0"),
+    (["--velocity", "kalman"], "movebench video: --velocity: expected "),
     (["--check", "/nonexistent/results"], "--check: .* is not a folder"),
 ])
 def test_cli_bad_input(tmp_path, argv, message):
