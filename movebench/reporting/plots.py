@@ -5,7 +5,10 @@
 * :func:`plot_alpha` -- alpha per chunk reset over an episode (with the chunk budget
   T/K and the resets bypassed by a gate).
 * :func:`plot_success_vs_speed` -- success rate against target speed per method,
-  with 95 % Clopper-Pearson error bars.
+  with 95 % Clopper-Pearson error bars (the points: :func:`success_vs_speed_bins`).
+
+Each ``plot_*`` writes the :class:`~matplotlib.figure.Figure` of its ``*_figure``
+twin, which the tests read back (the plotted data, not only the PNG).
 
 The figures are drawn on :class:`matplotlib.figure.Figure` with the Agg canvas, so
 importing this module changes no global matplotlib state.
@@ -22,6 +25,7 @@ What the runner must record for them (``EpisodeRecord.extra``):
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -33,6 +37,8 @@ from movebench.evaluation.results import EpisodeRecord
 from movebench.reporting.stats import clopper_pearson
 
 _DPI = 120
+#: Target-speed bin edges of :func:`success_vs_speed_bins` (cm/s).
+SPEED_BIN_EDGES_CMPS: tuple[float, ...] = (0, 1, 2, 3, 4, 5, 6, 8, 10, 16)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
@@ -54,14 +60,23 @@ def _trajectory(r: EpisodeRecord) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str | Path) -> Path:
+    """Write :func:`trajectories_figure` to the PNG ``path``; return the path."""
+    return _save(trajectories_figure(bare, corrected), path)
+
+
+def trajectories_figure(bare: EpisodeRecord, corrected: EpisodeRecord) -> Figure:
     """Top-down (x, y) TCP vs object paths, bare policy beside PPC on the same seed.
 
     Parameters
     ----------
     bare, corrected : EpisodeRecord
         Same env and seed, with ``extra["trajectory"]``.
-    path : path-like
-        PNG to write.
+
+    Returns
+    -------
+    Figure
+        Two axes (bare, corrected); in each, ``lines[0]`` is the object path and
+        ``lines[1]`` the TCP path (x, y in m).
     """
     if (bare.key.env, bare.key.seed) != (corrected.key.env, corrected.key.seed):
         raise ValueError(f"bare, corrected: expected the same env and seed, got {bare.key} and {corrected.key}")
@@ -89,14 +104,26 @@ def plot_trajectories(bare: EpisodeRecord, corrected: EpisodeRecord, path: str |
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(f"{bare.key.env}, {bare.key.policy}, seed {bare.key.seed}: top-down view")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def plot_alpha(record: EpisodeRecord, path: str | Path) -> Path:
+    """Write :func:`alpha_figure` to the PNG ``path``; return the path."""
+    return _save(alpha_figure(record), path)
+
+
+def alpha_figure(record: EpisodeRecord) -> Figure:
     """alpha and K_exec per chunk reset over one PPC episode.
 
     Resets bypassed by a gate (grasp, nu_t) are marked; the dashed line is the chunk
     budget T/K.
+
+    Returns
+    -------
+    Figure
+        Two axes: the first has the alpha step line (``lines[0]``, x = the reset's
+        env tick), the T/K line and the gate markers (labelled); the second the
+        K_exec step line (env steps).
     """
     tr = record.wrapper.get("ppc_trace") or []
     resets = record.wrapper.get("resets") or []
@@ -129,16 +156,29 @@ def plot_alpha(record: EpisodeRecord, path: str | Path) -> Path:
     k = record.key
     fig.suptitle(f"{k.env}, {k.policy} + {k.wrapper}, seed {k.seed} ({'success' if record.success else 'failure'})")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
-def plot_success_vs_speed(records: Sequence[EpisodeRecord], path: str | Path,
-                          bin_edges_cmps: Sequence[float] = (0, 1, 2, 3, 4, 5, 6, 8, 10, 16)) -> Path:
-    """Success rate vs target speed per method (episodes binned by mean speed, cm/s).
+@dataclass(frozen=True)
+class SpeedBin:
+    """One point of :func:`success_vs_speed_bins`: episodes of one method in one speed bin."""
 
-    Each point is one bin's success rate, drawn at the bin's mean speed, with its
-    95 % Clopper-Pearson interval. Episodes without ``extra["target_speed_mps"]``
-    are skipped.
+    mean_speed_cmps: float
+    """Mean target speed of the bin's episodes (cm/s)."""
+    successes: int
+    episodes: int
+    rate_pct: float
+    ci95_pct: tuple[float, float]
+    """Clopper-Pearson 95 % interval of the rate (%)."""
+
+
+def success_vs_speed_bins(records: Sequence[EpisodeRecord],
+                          bin_edges_cmps: Sequence[float] = SPEED_BIN_EDGES_CMPS) -> dict[str, list[SpeedBin]]:
+    """Success per method ("policy + wrapper") and target-speed bin: what
+    :func:`success_vs_speed_figure` draws.
+
+    Episodes are binned by ``extra["target_speed_mps"]`` (in cm/s, bins
+    ``[edge_i, edge_i+1)``); episodes without it, and empty bins, are left out.
     """
     edges = np.asarray(bin_edges_cmps, dtype=float)
     if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
@@ -150,24 +190,47 @@ def plot_success_vs_speed(records: Sequence[EpisodeRecord], path: str | Path,
             groups[f"{r.key.policy} + {r.key.wrapper}"].append((100.0 * float(sp), r.success))
     if not groups:
         raise ValueError("records: none has extra['target_speed_mps']")
-    fig = Figure(figsize=(7, 4.5))
-    ax = fig.subplots()
-    for i, (label, pts) in enumerate(sorted(groups.items())):
+    out: dict[str, list[SpeedBin]] = {}
+    for label, pts in sorted(groups.items()):
         sp = np.array([p for p, _ in pts])
         ok = np.array([s for _, s in pts])
         idx = np.digitize(sp, edges) - 1
-        xs, ys, lo, hi = [], [], [], []
+        bins = []
         for b in range(edges.size - 1):
             m = idx == b
             if not m.any():
                 continue
             k, n = int(ok[m].sum()), int(m.sum())
             a, c = clopper_pearson(k, n)
-            xs.append(sp[m].mean())
-            ys.append(100.0 * k / n)
-            lo.append(100.0 * (k / n - a))
-            hi.append(100.0 * (c - k / n))
-        ax.errorbar(np.array(xs) + 0.05 * i, ys, yerr=[lo, hi], marker="o", capsize=3, lw=1.5, label=label)
+            bins.append(SpeedBin(float(sp[m].mean()), k, n, 100.0 * k / n, (100.0 * a, 100.0 * c)))
+        out[label] = bins
+    return out
+
+
+def plot_success_vs_speed(records: Sequence[EpisodeRecord], path: str | Path,
+                          bin_edges_cmps: Sequence[float] = SPEED_BIN_EDGES_CMPS) -> Path:
+    """Write :func:`success_vs_speed_figure` to the PNG ``path``; return the path."""
+    return _save(success_vs_speed_figure(records, bin_edges_cmps), path)
+
+
+def success_vs_speed_figure(records: Sequence[EpisodeRecord],
+                            bin_edges_cmps: Sequence[float] = SPEED_BIN_EDGES_CMPS) -> Figure:
+    """Success rate vs target speed per method (episodes binned by mean speed, cm/s).
+
+    Each point is one bin of :func:`success_vs_speed_bins`: the bin's success rate
+    at the bin's mean speed (methods offset by 0.05 cm/s each so their bars do not
+    overlap), with its 95 % Clopper-Pearson interval. One error-bar container per
+    method, in the order of :func:`success_vs_speed_bins`.
+    """
+    data = success_vs_speed_bins(records, bin_edges_cmps)
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
+    for i, (label, bins) in enumerate(data.items()):
+        xs = np.array([b.mean_speed_cmps for b in bins]) + 0.05 * i
+        ys = np.array([b.rate_pct for b in bins])
+        lo = ys - np.array([b.ci95_pct[0] for b in bins])
+        hi = np.array([b.ci95_pct[1] for b in bins]) - ys
+        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, lw=1.5, label=label)
     ax.set_xlabel("mean target speed (cm/s)")
     ax.set_ylabel("success (%)")
     ax.set_ylim(-3, 103)
@@ -175,4 +238,4 @@ def plot_success_vs_speed(records: Sequence[EpisodeRecord], path: str | Path,
     ax.legend(loc="best", fontsize=8)
     ax.set_title("Success vs target speed (95 % Clopper–Pearson)")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
