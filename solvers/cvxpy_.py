@@ -17,7 +17,8 @@ problem identical to what the other backends solve.
 
 Failures: ``cvxpy.error.SolverError`` from ``Problem.solve`` (CVXPY raises it
 when Clarabel ends in ``NumericalError``, ``InsufficientProgress`` or
-``Unsolved``) becomes ``"numerical_error"``; any other exception (a DCP/DPP
+``Unsolved``) becomes ``"numerical_error"`` (after one retry at ``retry_tol``, as
+for "AlmostSolved"); any other exception (a DCP/DPP
 error, a bad Clarabel setting: ``TypeError``) raises. An optimal status without
 a primal or dual value is ``"numerical_error"`` with ``extras["message"]``. A
 ``P`` with a clearly negative eigenvalue is ``"error"`` (the other backends'
@@ -137,7 +138,14 @@ class CVXPYBackend(Backend):
         520 solved, one more iteration (median 9 vs 8). 1e-14 (1.2e-8) made
         Clarabel end "AlmostSolved" on a 3-variable cone problem; 1e-13 solved it
         and 200 of 200 PPC cone problems.
-    tol_feas : float
+    retry_tol : float or None
+        When Clarabel ends short of ``tol`` ("AlmostSolved" -> CVXPY
+        ``optimal_inaccurate``, or "InsufficientProgress" -> ``SolverError``), solve
+        once more from scratch with the gap tolerances at ``retry_tol``; the result
+        then stands on its own status (``extras["retry_tol"]``,
+        ``extras["first_attempt"]`` record it). 1e-11: at 1e-13, 2 of 749 QPs of
+        PPC cone problems ended "AlmostSolved" (1 of 749 at 1e-12, 0 at 1e-11).
+        None: no retry.
         Clarabel's ``tol_feas`` (relative primal/dual feasibility). 1e-10: at 1e-12
         Clarabel ended "AlmostSolved" (``numerical_error`` here) on 2 of 60 PPC
         problems with exact cones and on a 3-variable cone test problem, with x
@@ -150,8 +158,8 @@ class CVXPYBackend(Backend):
     name = "cvxpy"
     supports_cones = True
     defaults: ClassVar[dict[str, Any]] = {
-        "use_cones": True, "tol": 1e-13, "tol_feas": 1e-10, "max_iter": 200,
-        "solver_options": {},
+        "use_cones": True, "tol": 1e-13, "retry_tol": 1e-11, "tol_feas": 1e-10,
+        "max_iter": 200, "solver_options": {},
     }
 
     def _dropped(self, problem: QPProblem) -> np.ndarray:
@@ -228,6 +236,26 @@ class CVXPYBackend(Backend):
         ws.problem = cp.Problem(objective, constraints)
         return ws
 
+    def _clarabel(self, ws: _Workspace, tol: float, time_limit_s: float | None) -> str | None:
+        """Solve ``ws.problem`` with Clarabel at gap tolerance ``tol``; the ``repr`` of
+        CVXPY's ``SolverError`` if it raised one, else None (status in ``ws.problem``)."""
+        settings = {"tol_gap_abs": tol, "tol_gap_rel": tol,
+                    "tol_feas": self.options["tol_feas"],
+                    "tol_ktratio": tol, "max_iter": self.options["max_iter"],
+                    **self.options["solver_options"]}
+        settings["time_limit"] = float("inf") if time_limit_s is None else float(time_limit_s)
+        try:
+            with warnings.catch_warnings():
+                # "Solution may be inaccurate": reported as a status instead.
+                warnings.simplefilter("ignore", UserWarning)
+                # warm_start=False: a fresh Clarabel solver every time. CVXPY's default
+                # updates its cached solver in place, which made the answer depend on
+                # the workspace's history (4.8e-13 off a fresh solve of the same problem).
+                ws.problem.solve(solver=cp.CLARABEL, warm_start=False, **settings)
+        except cp.error.SolverError as exc:
+            return repr(exc)
+        return None
+
     def _solve(self, ws: _Workspace, problem: QPProblem, warm_start: WarmStart,
                time_limit_s: float | None) -> QPSolution:
         F, rel_min = _factor(problem.P)
@@ -251,26 +279,23 @@ class CVXPYBackend(Backend):
             ws.ub.value = problem.ub[ws.idx_ub]
         for (F_c, g_c, r_c), cone in zip(ws.cones, problem.cones):
             F_c.value, g_c.value, r_c.value = cone.F, cone.g, float(cone.r)
-        tol = self.options["tol"]
-        settings = {"tol_gap_abs": tol, "tol_gap_rel": tol,
-                    "tol_feas": self.options["tol_feas"],
-                    "tol_ktratio": tol, "max_iter": self.options["max_iter"],
-                    **self.options["solver_options"]}
-        settings["time_limit"] = float("inf") if time_limit_s is None else float(time_limit_s)
-        try:
-            with warnings.catch_warnings():
-                # "Solution may be inaccurate": reported as a status instead.
-                warnings.simplefilter("ignore", UserWarning)
-                # warm_start=False: a fresh Clarabel solver every time. CVXPY's default
-                # updates its cached solver in place, which made the answer depend on
-                # the workspace's history (4.8e-13 off a fresh solve of the same problem).
-                ws.problem.solve(solver=cp.CLARABEL, warm_start=False, **settings)
-        except cp.error.SolverError as exc:
-            return QPSolution("numerical_error", None, extras={"exception": repr(exc)})
+        tol, retry_tol = self.options["tol"], self.options["retry_tol"]
+        failure = self._clarabel(ws, tol, time_limit_s)
+        extras: dict[str, Any] = {"dropped_rows": int(ws.dropped.sum())}
+        if (failure is not None or ws.problem.status == cp.OPTIMAL_INACCURATE) and (
+                retry_tol is not None and retry_tol > tol):
+            # Clarabel ran out of progress short of the tight gap ("AlmostSolved" or
+            # "InsufficientProgress"): once more from scratch at the looser gap.
+            extras["first_attempt"] = failure or ws.problem.status
+            extras["retry_tol"] = retry_tol
+            failure = self._clarabel(ws, retry_tol, time_limit_s)
+        if failure is not None:
+            extras["exception"] = failure
+            return QPSolution("numerical_error", None, extras=extras)
         stats = ws.problem.solver_stats
         raw = ws.problem.status
         iterations = int(stats.num_iters or 0) if stats is not None else 0
-        extras: dict[str, Any] = {"status": raw, "dropped_rows": int(ws.dropped.sum())}
+        extras["status"] = raw
         if raw == cp.USER_LIMIT:  # Clarabel stopped on iterations or on time
             stopped_early = iterations < self.options["max_iter"]
             status = "time_limit" if time_limit_s is not None and stopped_early else "max_iter"

@@ -65,3 +65,22 @@ def test_cone_with_offset_and_rows_kept_for_other_labels():
     # Optimum: on the unit sphere with x3 = 0.5 (the kept row), x1 = sqrt(0.75).
     np.testing.assert_allclose(sol.x, [np.sqrt(0.75), 0.0, 0.5], atol=1e-7)
     assert sol.y[3] < 0  # the kept workspace row is active at its lower bound
+
+
+def test_reference_retries_at_the_looser_gap_when_it_runs_out_of_progress():
+    """At gap 1e-14 Clarabel ends this cone problem "AlmostSolved" (CVXPY
+    optimal_inaccurate); the backend then solves it once more at ``retry_tol`` and
+    reports that attempt's own status, recording the retry. Without a retry the
+    status stays numerical_error."""
+    P, q = np.eye(3), np.array([-3.0, 0.0, 0.0])
+    A = np.vstack([np.eye(3), [[0.0, 0.0, 1.0]]])
+    cone = solvers.SecondOrderCone(F=np.eye(3), g=np.zeros(3), r=1.0, replaces="vmax")
+    problem = solvers.QPProblem(P, q, A, np.array([-1.0, -1.0, -1.0, 0.5]),
+                                np.array([1.0, 1.0, 1.0, np.inf]),
+                                row_labels=("vmax",) * 3 + ("workspace",), cones=(cone,))
+    no_retry = solvers.backend_class("cvxpy")(tol=1e-14, retry_tol=None).solve(problem)
+    assert no_retry.status == "numerical_error" and no_retry.extras["status"] == "optimal_inaccurate"
+    sol = solvers.backend_class("cvxpy")(tol=1e-14, retry_tol=1e-11).solve(problem)
+    assert sol.status == "solved", sol.extras
+    assert sol.extras["first_attempt"] == "optimal_inaccurate" and sol.extras["retry_tol"] == 1e-11
+    np.testing.assert_allclose(sol.x, [np.sqrt(0.75), 0.0, 0.5], atol=1e-9)
