@@ -1,6 +1,6 @@
 """Are two ``movebench eval`` folders the same episodes, bit for bit (timings aside)?
 
-    python scripts/compare_results.py RUNS_A RUNS_B [--show 5]
+    python scripts/compare_results.py RUNS_A RUNS_B [--show 5] [--allow-added]
 
 Reads every results file (``*.jsonl``) of both folders, pairs the records by episode
 key (env, policy, wrapper, seed) and compares each pair's
@@ -11,7 +11,9 @@ reset's trace, violations. Floats are compared exactly (JSON round trip), so
 version (which is the point of the comparison: two commits).
 
 Prints one row per results file and exits 0 only when every episode of each folder
-has an identical twin in the other.
+has an identical twin in the other. ``--allow-added`` accepts fields that only B's
+records have (a newer code version that records more, e.g. a new trace field): every
+field both have must still be identical.
 """
 from __future__ import annotations
 
@@ -27,20 +29,24 @@ from movebench.evaluation.results import read_results, record_outcome
 IGNORED_HEADER_KEYS = frozenset({"code", "config_hash", "created_utc"})
 
 
-def diff_paths(a: Any, b: Any, prefix: str = "") -> list[str]:
-    """Dotted paths at which two JSON values differ (exact comparison)."""
+def diff_paths(a: Any, b: Any, prefix: str = "", *, allow_added: bool = False) -> list[str]:
+    """Dotted paths at which two JSON values differ (exact comparison); with
+    ``allow_added``, keys that only ``b`` has are not differences."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = []
         for k in sorted(set(a) | set(b), key=str):
+            if k not in a and allow_added:
+                continue
             if k not in a or k not in b:
                 out.append(f"{prefix}{k} (only in {'B' if k not in a else 'A'})")
             else:
-                out.extend(diff_paths(a[k], b[k], f"{prefix}{k}."))
+                out.extend(diff_paths(a[k], b[k], f"{prefix}{k}.", allow_added=allow_added))
         return out
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             return [f"{prefix.rstrip('.')} (length {len(a)} vs {len(b)})"]
-        return [p for i, (x, y) in enumerate(zip(a, b)) for p in diff_paths(x, y, f"{prefix}{i}.")]
+        return [p for i, (x, y) in enumerate(zip(a, b))
+                for p in diff_paths(x, y, f"{prefix}{i}.", allow_added=allow_added)]
     return [] if a == b and type(a) is type(b) else [prefix.rstrip(".")]
 
 
@@ -61,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("a", type=Path, help="first results folder")
     p.add_argument("b", type=Path, help="second results folder")
     p.add_argument("--show", type=int, default=5, help="differing fields shown per differing episode")
+    p.add_argument("--allow-added", action="store_true", help="accept fields that only B's records have")
     args = p.parse_args(argv)
     a, b = _load(args.a), _load(args.b)
     ok = set(a) == set(b)
@@ -71,10 +78,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:<42} only in {'B' if name not in a else 'A'}")
             continue
         (ha, ra), (hb, rb) = a[name], b[name]
-        hdiff = [d for d in diff_paths(ha, hb) if d.split(".")[0] not in IGNORED_HEADER_KEYS
+        hdiff = [d for d in diff_paths(ha, hb, allow_added=args.allow_added) if d.split(".")[0] not in IGNORED_HEADER_KEYS
                  and not any(part in IGNORED_HEADER_KEYS for part in d.split("."))]
         common = sorted(set(ra) & set(rb))
-        differing = [k for k in common if ra[k] != rb[k]]
+        differing = [k for k in common if diff_paths(ra[k], rb[k], allow_added=args.allow_added)]
         only_a, only_b = len(set(ra) - set(rb)), len(set(rb) - set(ra))
         total += len(common)
         same += len(common) - len(differing)
@@ -82,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         for d in hdiff:
             print(f"    header differs: {d}")
         for k in differing[:10]:
-            paths = diff_paths(ra[k], rb[k])
+            paths = diff_paths(ra[k], rb[k], allow_added=args.allow_added)
             print(f"    {k}: {len(paths)} fields differ, e.g. {', '.join(paths[:args.show])}")
         ok = ok and not hdiff and not differing and not only_a and not only_b
     print(f"{same} of {total} paired episodes identical" + ("" if ok else " (NOT all identical)"))
