@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-done
 
-.PHONY: setup demo test bench
+.PHONY: setup demo test lint bench
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml scripts/setup.sh scripts/install_system_deps.sh
@@ -13,8 +13,12 @@ $(STAMP): pyproject.toml scripts/setup.sh scripts/install_system_deps.sh
 demo: setup          ## the main job on the embedded default (no downloads, no GPU)
 	$(PY) -m movebench.cli.quickstart
 
-test: setup          ## the whole test suite
+test: setup lint     ## lint, types, then the whole test suite
 	$(PY) -m pytest -q
+
+lint: setup          ## ruff on the repo, mypy on ppc_opt and solvers (pyproject.toml configures both)
+	$(PY) -m ruff check .
+	$(PY) -m mypy
 
 bench: setup         ## latency / throughput tables (see docs/benchmarks.md)
 	$(PY) benchmarks/latency.py

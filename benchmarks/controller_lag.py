@@ -18,6 +18,7 @@ Run: ``python benchmarks/controller_lag.py [--sim-freq 100] [--travel-m 0.1]``.
 from __future__ import annotations
 
 import argparse
+
 import gymnasium as gym
 import numpy as np
 from scipy.spatial.transform import Rotation

@@ -73,7 +73,7 @@ def main(argv=None) -> None:
     parser.add_argument("--exec", dest="exec_steps", type=int, default=10, help="steps per chunk reset")
     parser.add_argument("--chunk", type=int, default=16, help="chunk length checked")
     args = parser.parse_args(argv)
-    print(f"| env | bare steps/s | bare ms/step | with checks steps/s | checks ms/step | checks share |")
+    print("| env | bare steps/s | bare ms/step | with checks steps/s | checks ms/step | checks share |")
     print("|---|---|---|---|---|---|")
     shares = []
     for suffix in args.envs.split(","):

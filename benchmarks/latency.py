@@ -168,13 +168,13 @@ def main() -> None:
     for window in args.windows:
         cfg, cases = make_cases(window, args.cases, seed=window)
         rows = []
-        closed = time_calls(lambda c, v: correct(c, v, config=cfg), cases, args.repeats)
+        closed = time_calls(lambda c, v, cfg=cfg: correct(c, v, config=cfg), cases, args.repeats)
         _, c50, c90, c99 = pct(closed)
         ok = c50 <= TARGET_CLOSED_P50_US and c99 <= TARGET_CLOSED_P99_US
         rows.append(("closed", pct(closed), f"p50 <= {TARGET_CLOSED_P50_US:g}, p99 <= {TARGET_CLOSED_P99_US:g}",
                      ok))
 
-        def auto(c, v):
+        def auto(c, v, cfg=cfg):
             r = correct(c, v, mode="auto", config=cfg)
             assert r.mode_used == "closed", r.mode_used
         a = pct(time_calls(auto, cases, args.repeats))
@@ -214,7 +214,7 @@ def main() -> None:
         # Informative: the vmax box binds (fast target along a fast plan).
         fast = [(c * 3.0, v * 0 + 0.03 * c[0, :3] / np.linalg.norm(c[0, :3])) for c, v in cases[:100]]
 
-        def qp_active(c, v):
+        def qp_active(c, v, cfg=cfg):
             correct(c, v, mode="qp", config=cfg)
         rows.append(("qp/daqp (vmax active)", pct(time_calls(qp_active, fast, args.repeats)), "reported", None))
 

@@ -28,16 +28,16 @@ backend instance).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from time import perf_counter
-from typing import TYPE_CHECKING, Callable, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from ppc_opt.closed_form import DP_EPS_M, ClosedForm, k_exec, solve_closed, solve_closed_batch
 from ppc_opt.config import PPCConfig
 from ppc_opt.errors import PPCInputError
-from ppc_opt.records import keyword_factory
 from ppc_opt.problem import (
     ACTIVE_TOL,
     FEAS_TOL,
@@ -46,6 +46,7 @@ from ppc_opt.problem import (
     pinv_position_jacobian,
     project_steps,
 )
+from ppc_opt.records import keyword_factory
 from ppc_opt.validation import (
     CHUNK_UNITS,
     DEFAULT_CONFIG,

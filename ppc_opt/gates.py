@@ -14,7 +14,7 @@ traces can be counted per code. A bypassed reset executes the bare policy's chun
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 #: Reason codes recorded in the trace.
 REASON_TELEPORT = "nu_teleport"

@@ -15,7 +15,8 @@ no dict) that fills the instance: a non-frozen class through its positional
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 R = TypeVar("R")
 

@@ -35,7 +35,8 @@ Two decisions where the paper is silent or inconsistent (docs/wrapper.md):
 from __future__ import annotations
 
 import math
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 from ppc_opt.errors import PPCInputError
 

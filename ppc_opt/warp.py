@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 _STEPS = np.arange(4097, dtype=float)
 _accumulate = np.add.accumulate
 

@@ -32,13 +32,12 @@ import numpy as np
 
 from ppc_opt.confidence import GAIN_FLOOR, AlphaFilter, measurement_variance
 from ppc_opt.config import PPCConfig
-from ppc_opt.correct import Correction
-from ppc_opt.correct import _correct
+from ppc_opt.correct import Correction, _correct
 from ppc_opt.correct import identity as _identity
-from ppc_opt.validation import check_solver, new_backend, validate_config
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch
+from ppc_opt.validation import check_solver, new_backend, validate_config
 
 if TYPE_CHECKING:
     from solvers import Backend

@@ -12,17 +12,18 @@ import shutil
 import sys
 from pathlib import Path
 
+import datasets
+import lerobot
 import numpy as np
+import pandas
+import pyarrow
 import pyarrow.parquet as pq
 import torch
-
-import lerobot
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 export = Path(sys.argv[1])
 ref_root = Path(sys.argv[2])
 print("lerobot", lerobot.__version__ if hasattr(lerobot, "__version__") else "?", "torch", torch.__version__)
-import datasets, pandas, pyarrow
 print("datasets", datasets.__version__, "pandas", pandas.__version__, "pyarrow", pyarrow.__version__)
 
 # ---- 1. load
@@ -55,7 +56,7 @@ for batch in loader:
     assert batch["action"].shape == (len(batch["index"]), chunk, 7)
     assert batch["action_is_pad"].shape == (len(batch["index"]), chunk)
     for b in range(len(batch["index"])):
-        idx = int(batch["index"][b]); ep = int(batch["episode_index"][b])
+        idx, ep = int(batch["index"][b]), int(batch["episode_index"][b])
         e = ds2.meta.episodes[ep]
         for t in range(chunk):
             pad = idx + t >= e["dataset_to_index"]
@@ -112,7 +113,8 @@ for rel in ["data/chunk-000/file-000.parquet", "meta/episodes/chunk-000/file-000
             if f.name not in names_r:
                 print("     only mine:", f.name, f.type)
         if names_m != names_r and set(names_m) == set(names_r):
-            print("     order mine:", names_m[:12]); print("     order lerobot:", names_r[:12])
+            print("     order mine:", names_m[:12])
+            print("     order lerobot:", names_r[:12])
     for key in mm:
         if key in mr and mm[key] != mr[key]:
             if key == "pandas":

@@ -9,7 +9,7 @@ video at once.
 from __future__ import annotations
 
 import argparse
-from typing import Sequence
+from collections.abc import Sequence
 
 from movebench.evaluation.spec import MAX_STEPS, EvalSpec, SpecError
 from movebench.wrappers import WRAPPER_NAMES

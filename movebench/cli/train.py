@@ -10,8 +10,8 @@ check after it is :func:`movebench.evaluation.rollout.evaluate`.
 from __future__ import annotations
 
 import argparse
-import re
 import json
+import re
 import sys
 from dataclasses import asdict
 from pathlib import Path

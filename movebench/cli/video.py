@@ -11,6 +11,7 @@ from pathlib import Path
 
 from movebench.cli.common import parse_env_ids
 from movebench.cli.episode_args import ALL_WRAPPERS, add_episode_args, spec_error_exit, spec_from_args
+from movebench.evaluation.spec import SpecError
 from movebench.reporting.video import (
     DEFAULT_SIZE_PX,
     VideoRenderer,
@@ -19,7 +20,6 @@ from movebench.reporting.video import (
     compare_with_results,
     key_frame_strip,
 )
-from movebench.evaluation.spec import SpecError
 from movebench.reporting.video_frames import FPS, write_png
 
 

@@ -11,7 +11,8 @@ box and V_max (counts in the record). An exception inside an episode is recorded
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 

@@ -39,12 +39,13 @@ import os
 import re
 from abc import ABC, abstractmethod
 from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, EpisodeRecorder, code_version
 from movebench.evaluation.spec import EvalSpec

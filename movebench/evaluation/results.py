@@ -43,9 +43,10 @@ import json
 import math
 import os
 import subprocess
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -134,7 +135,7 @@ class EpisodeKey:
         return {"env": self.env, "policy": self.policy, "wrapper": self.wrapper, "seed": self.seed}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "EpisodeKey":
+    def from_dict(cls, d: dict[str, Any]) -> EpisodeKey:
         return cls(d["env"], d["policy"], d["wrapper"], d["seed"])
 
     def __str__(self) -> str:
@@ -193,7 +194,7 @@ class EpisodeRecord:
             raise ValueError(f"EpisodeRecord {self.key}: an episode that raised cannot be a success")
 
     @classmethod
-    def failed(cls, key: EpisodeKey, exc: BaseException | str, steps: int = 0, **kw: Any) -> "EpisodeRecord":
+    def failed(cls, key: EpisodeKey, exc: BaseException | str, steps: int = 0, **kw: Any) -> EpisodeRecord:
         """The record of an episode that raised ``exc`` (counted as a failure)."""
         err = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
         return cls(key=key, success=False, steps=steps, error=err, **kw)
@@ -208,7 +209,7 @@ class EpisodeRecord:
         })
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> "EpisodeRecord":
+    def from_json(cls, d: dict[str, Any]) -> EpisodeRecord:
         return cls(key=EpisodeKey.from_dict(d["key"]), success=d["success"], steps=d["steps"],
                    policy_calls=d.get("policy_calls", 0), error=d.get("error"),
                    min_tcp_obj_dist_m=d.get("min_tcp_obj_dist_m"), violations=dict(d.get("violations") or {}),
@@ -522,7 +523,7 @@ class ResultsFile:
             finally:
                 self._f.close()
 
-    def __enter__(self) -> "ResultsFile":
+    def __enter__(self) -> ResultsFile:
         return self
 
     def __exit__(self, *exc: Any) -> None:

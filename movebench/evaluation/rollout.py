@@ -8,7 +8,8 @@ comparison with results files is :func:`movebench.evaluation.runner.run_eval`.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 

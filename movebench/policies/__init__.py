@@ -6,9 +6,9 @@ policy and execution wrapper reads.
 """
 from movebench.policies.base import (
     ACTION_DIM,
-    ChunkPolicy,
     STATE_DIM,
     STATE_LAYOUT,
+    ChunkPolicy,
     PolicyOutputError,
     Snapshot,
     StochasticChunkPolicy,

@@ -44,9 +44,10 @@ Checkpoints (:meth:`BCChunkPolicy.save`, :meth:`BCChunkPolicy.load`)
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -126,7 +127,7 @@ class BCConfig:
         return len(feature_names(self))
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "BCConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> BCConfig:
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
@@ -274,7 +275,7 @@ class NormStats:
         return np.where(std > floor, std, 1.0)
 
     @classmethod
-    def fit(cls, feats: np.ndarray, chunks: np.ndarray) -> "NormStats":
+    def fit(cls, feats: np.ndarray, chunks: np.ndarray) -> NormStats:
         """Statistics of ``feats`` ``(N, F)`` and ``chunks`` ``(N, T, 7)``."""
         motion = np.asarray(chunks)[..., :MOTION_DIM].reshape(-1, MOTION_DIM)
         return cls(feature_mean=feats.mean(0), feature_std=cls._floored(feats.std(0), 1e-6),
@@ -284,7 +285,7 @@ class NormStats:
         return {k: np.asarray(v, dtype=float).tolist() for k, v in asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any], feature_dim: int) -> "NormStats":
+    def from_dict(cls, d: Mapping[str, Any], feature_dim: int) -> NormStats:
         want = {"feature_mean": feature_dim, "feature_std": feature_dim,
                 "action_mean": MOTION_DIM, "action_std": MOTION_DIM}
         out = {}
@@ -417,7 +418,7 @@ class BCChunkPolicy:
         return folder
 
     @classmethod
-    def load(cls, folder: str | Path) -> "BCChunkPolicy":
+    def load(cls, folder: str | Path) -> BCChunkPolicy:
         """Read a checkpoint written by :meth:`save`.
 
         Raises

@@ -33,7 +33,7 @@ import os
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +68,7 @@ DEFAULT_ENV_STATE_KEYS: tuple[str, ...] = ("obj_pos_m", "obj_quat_wxyz", "obj_ve
 
 #: A state-type feature's source: names from :data:`STATE_LAYOUT` (concatenated in the
 #: given order) or a function of the snapshot returning a 1-D array.
-StateMapping = Union[Sequence[str], Callable[[Snapshot], Any]]
+StateMapping = Sequence[str] | Callable[[Snapshot], Any]
 
 
 class LeRobotCheckpointError(ValueError):

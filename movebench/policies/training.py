@@ -25,9 +25,9 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 import torch
@@ -298,7 +298,7 @@ class TrainResult:
     snapshots: dict[int, BCChunkPolicy]
 
 
-def train_policy(episodes: Sequence[DemoEpisode], config: BCConfig = BCConfig(),
+def train_policy(episodes: Sequence[DemoEpisode], config: BCConfig = BCConfig(),  # noqa: B008 (frozen)
                  train_config: TrainConfig = TrainConfig(), *, snapshot_epochs: Iterable[int] = (),
                  log: Callable[[str], None] | None = print) -> TrainResult:
     """Fit a :class:`BCChunkPolicy` to ``episodes`` (module docstring for the protocol)."""

@@ -7,9 +7,9 @@ each row comes from.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Sequence
 
 from movebench.evaluation.results import EpisodeRecord, json_safe
 from movebench.reporting.plots import plot_alpha, plot_success_vs_speed, plot_trajectories

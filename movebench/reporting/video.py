@@ -37,21 +37,28 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from movebench.envs import register_envs
-from movebench.evaluation.results import (EpisodeKey, EpisodeRecord, ResultsError, canonical_json, read_results,
-                               record_outcome)
 from movebench.evaluation.checker import ChunkChecker
-from movebench.evaluation.worker import EpisodeWorker, make_env
-from movebench.evaluation.spec import MAX_STEPS, EvalSpec, policy_name
-from movebench.evaluation.runner import results_config, results_path
 from movebench.evaluation.episode import run_episode
+from movebench.evaluation.results import (
+    EpisodeKey,
+    EpisodeRecord,
+    ResultsError,
+    canonical_json,
+    read_results,
+    record_outcome,
+)
+from movebench.evaluation.runner import results_config, results_path
+from movebench.evaluation.spec import MAX_STEPS, EvalSpec, policy_name
+from movebench.evaluation.worker import EpisodeWorker, make_env
 from movebench.reporting.video_frames import (
     FPS,
     Panel,
@@ -269,7 +276,7 @@ class VideoRenderer:
             raise RuntimeError(f"VideoRenderer of {self.env_id} is closed")
         return env
 
-    def __enter__(self) -> "VideoRenderer":
+    def __enter__(self) -> VideoRenderer:
         return self
 
     def __exit__(self, *exc: Any) -> None:

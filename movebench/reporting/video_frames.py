@@ -13,15 +13,16 @@ from __future__ import annotations
 
 import os
 import uuid
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
-from movebench.evaluation.results import EpisodeRecord
 from movebench.envs.constants import DT_S
+from movebench.evaluation.results import EpisodeRecord
 
 FPS = round(1.0 / DT_S)
 """Video frame rate: one frame per env step, i.e. real time at the 20 Hz control rate."""

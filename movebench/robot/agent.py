@@ -25,7 +25,6 @@ Gripper scalar ``g`` in [-1, 1] (all controllers): target opening width
 from __future__ import annotations
 
 from copy import deepcopy
-from typing import Union
 
 import numpy as np
 import sapien
@@ -40,9 +39,9 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.utils import common, sapien_utils
 from mani_skill.utils.structs import Actor, Link, Pose
 
+from movebench.robot.controllers import AxisAngleEEPoseControllerConfig
 from movebench.robot.kinematics import ARM_JOINTS, JOINT_VEL_MAX_RADPS
 from movebench.robot.kinematics import TCP_FRAME as TCP_LINK
-from movebench.robot.controllers import AxisAngleEEPoseControllerConfig
 from movebench.robot.paths import URDF_PATH
 
 XARM6_UID = "movebench_xarm6"
@@ -184,7 +183,7 @@ class XArm6(BaseAgent):
         return flag
 
     def is_grasping(
-        self, obj: Union[Actor, Link], min_force_n: float = 0.5, max_angle_deg: float = 85.0
+        self, obj: Actor | Link, min_force_n: float = 0.5, max_angle_deg: float = 85.0
     ) -> torch.Tensor:
         """Whether both finger pads press on ``obj`` (ManiSkill's contact-force test).
 

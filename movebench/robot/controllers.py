@@ -41,7 +41,7 @@ from mani_skill.utils.structs.types import Array
 class AxisAngleEEPoseController(PDEEPoseController):
     """Delta TCP pose in the root frame: ``[dx, dy, dz, rx, ry, rz]`` (m, rad per step)."""
 
-    config: "AxisAngleEEPoseControllerConfig"
+    config: AxisAngleEEPoseControllerConfig
 
     def reset(self) -> None:
         super().reset()

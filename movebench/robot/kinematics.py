@@ -15,15 +15,16 @@ This module does not import ManiSkill (only NumPy and Pinocchio).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv as _posv
 
 from movebench.robot.paths import URDF_PATH  # the URDF the ManiSkill agent loads too
+
 BASE_POSITION_M = (-0.615, 0.0, 0.0)
 """Robot base position in the MoveBench world frame (m): ManiSkill's table-scene base."""
 BASE_QUAT_WXYZ = (1.0, 0.0, 0.0, 0.0)
@@ -70,7 +71,7 @@ class ReachabilityResult:
     """
 
     ok: bool
-    first_failure: Optional[int]
+    first_failure: int | None
     q_path: np.ndarray
     errors_m: np.ndarray
     max_error_m: float
@@ -94,7 +95,7 @@ class JointVelocityResult:
     qdot_radps: np.ndarray
 
 
-def _as_array(x, shape: Sequence[Optional[int]], name: str, unit: str) -> np.ndarray:
+def _as_array(x, shape: Sequence[int | None], name: str, unit: str) -> np.ndarray:
     """``x`` as a float64 array of ``shape`` (None = any length), else a clear ValueError."""
     a = np.asarray(x, dtype=np.float64)
     ok = a.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, a.shape))

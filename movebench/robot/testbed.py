@@ -12,8 +12,8 @@ import numpy as np
 import sapien
 import torch
 
-from movebench.robot.kinematics import BASE_POSITION_M, BASE_QUAT_WXYZ
 from movebench.robot.agent import REST_QPOS, XARM6_UID
+from movebench.robot.kinematics import BASE_POSITION_M, BASE_QUAT_WXYZ
 
 ROBOT_TESTBED_ID = "MoveBenchRobotTestbed-v1"
 

@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, ChunkWrapper
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 
 #: ACT's default weight decay ``m`` (per buffered chunk, dimensionless).
 DECAY_M = 0.01

@@ -34,9 +34,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, LatencyModel, PendingChunk, hold_action
 from movebench.policies.base import ChunkPolicy, Snapshot, check_chunk, chunk_size_of
 from movebench.robot.action import GRIPPER_OPEN
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, LatencyModel, PendingChunk, hold_action
 
 #: Gripper command at the start of an episode, before any action was executed
 #: (fully open, :data:`movebench.robot.action.GRIPPER_OPEN`).
@@ -169,10 +169,10 @@ class ChunkWrapper(ABC):
 
     # ------------------------------------------------------------------ hooks
 
-    def _reset_state(self, seed: int | None) -> None:
+    def _reset_state(self, seed: int | None) -> None:  # noqa: B027 (optional hook)
         """Clear the subclass's per-episode state."""
 
-    def _observe(self, obs: Snapshot) -> None:
+    def _observe(self, obs: Snapshot) -> None:  # noqa: B027 (optional hook)
         """Read the snapshot of every tick (before any delivery or query)."""
 
     @abstractmethod

@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import Snapshot, StochasticChunkPolicy, check_chunks, chunk_size_of
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.wrappers.open_loop import HORIZON_CAP
 
 N_SAMPLES = 4

@@ -8,9 +8,9 @@ inference time itself, and it makes five times the calls of the baseline.
 """
 from __future__ import annotations
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING
 from movebench.policies.base import ChunkPolicy
 from movebench.wrappers.base import OPEN_GRIPPER
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING
 from movebench.wrappers.open_loop import OpenLoopWrapper
 
 #: DynamicVLA cadence used by the paper (env steps between policy calls).

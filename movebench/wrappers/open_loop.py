@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 
 #: The paper's cap on the execution horizon of chunk-boundary methods (env steps).
 HORIZON_CAP = 10

@@ -32,16 +32,17 @@ wrapper overhead: ``perf_counter`` around the :meth:`~ppc_opt.PPC.correct` call
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
-from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.jsonsafe import json_safe
-from movebench.wrappers.velocity import VelocityEstimate, VelocitySource
+from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
+from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
+from movebench.wrappers.velocity import VelocityEstimate, VelocitySource
 from ppc_opt import PPC, PPCConfig
 
 JacobianFn = Callable[[np.ndarray], np.ndarray]

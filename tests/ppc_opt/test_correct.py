@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_closed_form import lstsq_optimum
 
 import ppc_opt
 import solvers
 from ppc_opt.closed_form import cosh_profile, k_exec, solve_closed
 from ppc_opt.config import PPCConfig
-from ppc_opt.errors import PPCInputError
 from ppc_opt.correct import Correction, _correct, correct, identity
+from ppc_opt.errors import PPCInputError
 from ppc_opt.problem import FEAS_TOL, check_constraints
 from ppc_opt.warp import warp_chunk
-from test_closed_form import lstsq_optimum
 
 MODES = ("closed", "qp", "auto")
 BACKENDS = solvers.installed()

@@ -3,10 +3,10 @@ tolerance table (``tests/tolerances.py``, STYLE.md item 5), and an exact referen
 from __future__ import annotations
 
 import pytest
-
-import solvers
 from qp_factory import ExactReference
 from tolerances import CASES, Case
+
+import solvers
 
 _AVAILABLE = solvers.available()
 

@@ -11,9 +11,9 @@ import functools
 
 import numpy as np
 import pytest
+from qp_factory import ExactReference, active_qp, inactive_qp, random_spd
 
 import solvers
-from qp_factory import ExactReference, active_qp, inactive_qp, random_spd
 
 WINDOWS = range(2, 17)
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from qp_factory import box_vs_cone_qp
 
 import solvers
-from qp_factory import box_vs_cone_qp
 
 pytestmark = pytest.mark.skipif(not solvers.available()["cvxpy"], reason="needs cvxpy")
 

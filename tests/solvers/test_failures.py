@@ -10,9 +10,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from qp_factory import active_qp, feasible_qp, infeasible_qp
 
 import solvers
-from qp_factory import active_qp, feasible_qp, infeasible_qp
 
 _AVAILABLE = solvers.available()
 

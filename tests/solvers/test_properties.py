@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from qp_factory import degenerate_qp, equality_optimum, feasible_qp
 
 import solvers
-from qp_factory import degenerate_qp, equality_optimum, feasible_qp
 
 
 @settings(max_examples=30, deadline=None,

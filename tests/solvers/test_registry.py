@@ -5,9 +5,9 @@ import sys
 
 import numpy as np
 import pytest
+from qp_factory import active_qp
 
 import solvers
-from qp_factory import active_qp
 
 
 def test_backends_lists_the_four_names_default_first():

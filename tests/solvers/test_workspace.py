@@ -5,9 +5,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from qp_factory import active_qp, feasible_qp
 
 import solvers
-from qp_factory import active_qp, feasible_qp
+
 
 def _perturbed(problem: solvers.QPProblem, rng, scale=0.05) -> solvers.QPProblem:
     """Same structure (shapes, pattern, finite bounds), different numbers."""

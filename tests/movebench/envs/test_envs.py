@@ -9,8 +9,15 @@ import sapien
 import torch
 
 import movebench
-from movebench.envs import (CONTROL_FREQ_HZ, DT_S, ENV_IDS, LIFT_SUCCESS_M, MAX_EPISODE_STEPS, TABLE_REGION,
-                            register_envs)
+from movebench.envs import (
+    CONTROL_FREQ_HZ,
+    DT_S,
+    ENV_IDS,
+    LIFT_SUCCESS_M,
+    MAX_EPISODE_STEPS,
+    TABLE_REGION,
+    register_envs,
+)
 from movebench.envs.objects import OBJECTS, instruction
 from movebench.robot import GRIPPER_MAX_WIDTH_M, XARM6_UID
 

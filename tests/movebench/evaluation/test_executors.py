@@ -13,13 +13,24 @@ import sys
 import numpy as np
 import pytest
 
-from movebench.evaluation.executors import (EpisodeQueue, ExecutorError, ProcessExecutor, RayExecutor,
-                                            WorkerMismatchError, WorkersLostError, _check_fingerprint,
-                                            check_ray_address, dispatch, make_executor, ray_session, start_actors)
+from movebench.evaluation.executors import (
+    EpisodeQueue,
+    ExecutorError,
+    ProcessExecutor,
+    RayExecutor,
+    WorkerMismatchError,
+    WorkersLostError,
+    _check_fingerprint,
+    check_ray_address,
+    dispatch,
+    make_executor,
+    ray_session,
+    start_actors,
+)
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, read_results
+from movebench.evaluation.runner import run_eval
 from movebench.evaluation.spec import EvalSpec
 from movebench.evaluation.worker import make_policy, make_worker, worker_fingerprint
-from movebench.evaluation.runner import run_eval
 
 pytestmark = pytest.mark.sim
 
@@ -165,7 +176,7 @@ def test_the_episode_queue_retries_a_lost_key_first_then_records_it_as_failed(ca
     q = EpisodeQueue(keys, max_episode_retries=2, workers_name="worker processes")
     assert q.pop() == keys[0] and q.pop() == keys[1]
     with caplog.at_level(logging.WARNING, logger="movebench.evaluation.executors"):
-        for n in (1, 2):
+        for _ in (1, 2):
             assert q.lost(keys[1], OSError("killed"), alive=1) is None
             assert list(q.pending) == [keys[1], keys[2]]  # back at the front: seed-major order kept
             assert q.pop() == keys[1]

@@ -8,7 +8,6 @@ import re
 import numpy as np
 import pytest
 
-from movebench.reporting.report import build_report
 from movebench.evaluation.results import (
     CorruptResultsError,
     DuplicateEpisodeError,
@@ -23,6 +22,7 @@ from movebench.evaluation.results import (
     read_results,
     run_config,
 )
+from movebench.reporting.report import build_report
 
 CONFIG = {"policy": {"name": "line", "chunk_size": 16}, "wrapper": {"name": "ppc_auto", "delay_steps": 2},
           "velocity": {"source": "oracle", "sigma_v": 0.0}, "code": {"git_commit": "abc"}}
@@ -218,8 +218,9 @@ def test_run_config_records_the_code_version():
 
 
 def test_episode_recorder_collects_a_real_rollout(tmp_path):
-    from movebench.wrappers import OpenLoopWrapper
     from point_world import LinePolicy, PointWorld
+
+    from movebench.wrappers import OpenLoopWrapper
 
     world = PointWorld(v_obj=(0.001, 0.0, 0.0))
     w = OpenLoopWrapper(LinePolicy())

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from movebench.evaluation.results import EpisodeKey, ResultsConfigMismatch, record_outcome
-from movebench.evaluation.spec import EvalSpec, parse_velocity, policy_name
 from movebench.evaluation.runner import load_records, run_eval
+from movebench.evaluation.spec import EvalSpec, parse_velocity, policy_name
 
 pytestmark = pytest.mark.sim
 
@@ -105,9 +105,9 @@ class _FailingPolicy:
 def test_an_exception_in_an_episode_is_recorded_and_the_run_goes_on(tmp_path):
     import gymnasium as gym
 
-    from movebench.robot.kinematics import XArm6Kinematics
     from movebench.evaluation.checker import ChunkChecker
     from movebench.evaluation.episode import run_episode
+    from movebench.robot.kinematics import XArm6Kinematics
     from movebench.wrappers import make_wrapper
 
     env = gym.make("MoveBench-Static-v1", obs_mode="state_dict", render_backend="cpu")
@@ -216,8 +216,8 @@ def test_eval_ppc_overrides_reject_bad_input(spec, match):
 
 
 def test_eval_ppc_overrides_reach_the_wrapper_and_its_recorded_config():
-    from movebench.robot.kinematics import XArm6Kinematics
     from movebench.evaluation.worker import build_wrapper, make_policy
+    from movebench.robot.kinematics import XArm6Kinematics
 
     spec = EvalSpec(envs=("MoveBench-Static-v1",), ppc="grasp_radius_m=0.015")
     w = build_wrapper("ppc_auto", make_policy("scripted"), spec, XArm6Kinematics())

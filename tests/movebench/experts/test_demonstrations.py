@@ -39,9 +39,10 @@ def test_files_load_with_maniskill_dataset(demo_dir):
 
 
 def test_replay_by_actions_and_by_states(demo_dir):
-    import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
     from mani_skill.trajectory import utils as trajectory_utils
     from mani_skill.trajectory.dataset import load_h5_data
+
+    import movebench.envs.pick_moving  # noqa: F401  (registers the ids)
 
     env_id = ENVS[0]
     meta = json.loads((demo_dir / f"{env_id}.json").read_text())

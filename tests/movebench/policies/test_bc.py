@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
+from movebench.cli.train import add_parser, main
 from movebench.policies.base import STATE_LAYOUT, StochasticChunkPolicy, check_chunk
 from movebench.policies.bc import (
     BCChunkPolicy,
@@ -33,7 +34,6 @@ from movebench.policies.training import (
     split_episodes,
     train_policy,
 )
-from movebench.cli.train import main, add_parser
 
 pytestmark = pytest.mark.sim
 

@@ -8,7 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from matplotlib.image import imread
+from point_world import LinePolicy, PointWorld, oracle
 
+from movebench.evaluation.results import EpisodeKey, EpisodeRecord
 from movebench.reporting.plots import (
     alpha_figure,
     plot_alpha,
@@ -19,10 +21,8 @@ from movebench.reporting.plots import (
     trajectories_figure,
 )
 from movebench.reporting.stats import clopper_pearson
-from movebench.evaluation.results import EpisodeKey, EpisodeRecord
 from movebench.wrappers import OpenLoopWrapper
 from movebench.wrappers.ppc_adapter import PPCWrapper
-from point_world import LinePolicy, PointWorld, oracle
 
 ENV = "MoveBench-MovingMedium-v1"
 

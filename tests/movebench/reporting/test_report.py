@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from movebench.reporting.report import ALL, DYN_ONLY, build_report, render_markdown, write_report
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord
+from movebench.reporting.report import ALL, DYN_ONLY, build_report, render_markdown, write_report
 
 STATIC, MOVING, TELEPORT = "MoveBench-Static-v1", "MoveBench-MovingEasy-v1", "MoveBench-Teleport-v1"
 
@@ -152,11 +152,10 @@ def test_report_is_independent_of_record_order(report):
 def test_a_broken_backend_shows_as_fallbacks_in_the_solver_table():
     """A QP backend that never converges must show in the report as fallbacks by solver
     status, not as QP successes (issue 8: no quiet fallback)."""
-    from solvers import backend_class
-
     from movebench.evaluation.spec import EvalSpec
     from movebench.evaluation.worker import EpisodeWorker
     from movebench.reporting.report import solver_outcome
+    from solvers import backend_class
 
     spec = EvalSpec(policy="scripted", wrappers=("ppc_qp",), envs=("MoveBench-MovingHard-v1",), trials=1,
                     ppc="backend=osqp")

@@ -15,8 +15,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from movebench.evaluation.episode import run_episode
-from movebench.evaluation.results import (TIMING_KEYS, EpisodeKey, EpisodeRecord, ResultsFile, read_results,
-                                         record_outcome)
+from movebench.evaluation.results import (
+    TIMING_KEYS,
+    EpisodeKey,
+    EpisodeRecord,
+    ResultsFile,
+    read_results,
+    record_outcome,
+)
 from movebench.evaluation.runner import results_path
 from movebench.evaluation.spec import EvalSpec
 from movebench.evaluation.worker import EpisodeWorker, build_wrapper
@@ -29,7 +35,16 @@ from movebench.reporting.video import (
     render_episode,
     render_video,
 )
-from movebench.reporting.video_frames import Panel, band_height, caption, compose, panel_image, replacing, write_mp4, write_png
+from movebench.reporting.video_frames import (
+    Panel,
+    band_height,
+    caption,
+    compose,
+    panel_image,
+    replacing,
+    write_mp4,
+    write_png,
+)
 
 ENV = "MoveBench-MovingHard-v1"
 SEED = 12  # runs/full_scripted: the bare policy fails, PPC auto lifts the object at step 25

@@ -7,7 +7,6 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from movebench.robot.kinematics import BASE_POSITION_M, XArm6Kinematics
 from movebench.robot import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -16,6 +15,7 @@ from movebench.robot import (
     XARM6_UID,
     XArm6,
 )
+from movebench.robot.kinematics import BASE_POSITION_M, XArm6Kinematics
 
 pytestmark = pytest.mark.sim
 

@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from movebench.wrappers.latency import LatencyBusyError, LatencyModel, hold_action
 from movebench.policies import Snapshot
 from movebench.wrappers import ACTTemporalEnsembleWrapper, FastReinferWrapper, OpenLoopWrapper
 from movebench.wrappers.act_te import ensemble_weights
+from movebench.wrappers.latency import LatencyBusyError, LatencyModel, hold_action
 
 HOLD = None  # expected entry for a tick where the robot holds
 

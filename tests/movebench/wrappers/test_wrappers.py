@@ -13,13 +13,12 @@ import json
 
 import numpy as np
 import pytest
-
-from movebench.robot.kinematics import XArm6Kinematics
-from movebench.policies import PolicyOutputError
-from movebench.evaluation.results import json_safe
-from movebench.robot import REST_QPOS
-from movebench.wrappers.velocity import TrackerVelocity
 from point_world import LinePolicy, NoisyLinePolicy, PointWorld, oracle, rollout
+
+from movebench.evaluation.results import json_safe
+from movebench.policies import PolicyOutputError
+from movebench.robot import REST_QPOS
+from movebench.robot.kinematics import XArm6Kinematics
 from movebench.wrappers import (
     WRAPPER_NAMES,
     ACTTemporalEnsembleWrapper,
@@ -30,7 +29,9 @@ from movebench.wrappers import (
 from movebench.wrappers.act_te import ensemble_weights
 from movebench.wrappers.bid import bid_select, chunk_distances
 from movebench.wrappers.ppc_adapter import PPCWrapper, pad_rows
+from movebench.wrappers.velocity import TrackerVelocity
 from ppc_opt import PPCConfig
+
 
 def build(name: str, policy, delay_steps: int = 2, **kw):
     if name.startswith("ppc"):
