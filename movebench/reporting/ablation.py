@@ -1,0 +1,354 @@
+"""The constraint-ablation report: one row per variant (issue 9 §2; ``movebench ablate constraints``).
+
+From the variant folders :func:`movebench.evaluation.ablation.load_ablation` reads,
+:func:`build_ablation_report` computes, per variant (and policy):
+
+* **success** per env, Dyn.Only and All with exact 95 % Clopper-Pearson intervals;
+* **paired McNemar against** ``all`` per column, on the (env, seed) pairs both ran
+  (``all`` may have run more seeds; only the common ones are paired);
+* **executed violating chunks** per kind (:data:`~movebench.evaluation.results.VIOLATION_KINDS`:
+  the runner's Pinocchio / limit checks of every executed chunk) and their sum;
+* **how often each constraint is active**: share of PPC chunk resets whose
+  correction has it at its bound (``active_constraints`` of each reset);
+* **solve time** p50 / p99 (ms) of ``solve_time_s`` in the PPC trace, over every
+  reset and over the resets that solved a QP (mode ``qp`` or ``fallback``);
+* **solver outcomes and fallbacks**: :func:`movebench.reporting.report.solver_table`.
+
+:func:`render_ablation_markdown` prints it; :func:`ablation_figure` draws success
+(Dyn.Only, with its interval) against the summed violating chunks per variant;
+:func:`write_ablation_report` writes ``report.json``, ``report.md`` and
+``success_vs_violations.png``.
+"""
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from movebench.evaluation.ablation import REFERENCE_VARIANT, VariantResults
+from movebench.evaluation.results import VIOLATION_KINDS, EpisodeRecord, json_safe
+from movebench.reporting.report import (
+    ALL,
+    ALL_ENVS,
+    DYN_ONLY,
+    ENV_COLUMNS,
+    FALLBACK_STATUSES,
+    SOLVER_OUTCOMES,
+    STATIC_ENV,
+    solver_table,
+)
+from movebench.reporting.stats import clopper_pearson, latency_summary, mcnemar_paired
+
+#: Trace modes that ran the QP solver (a fallback is a solve that did not finish).
+QP_MODES: frozenset[str] = frozenset({"qp", "fallback"})
+#: What the closed form enforces: alpha clamped to [1, T/K] (ppc_opt.correct, mode "closed").
+CLOSED_FORM_CLAMPS: tuple[str, ...] = ("pace_floor", "chunk_budget")
+PLOT_NAME = "success_vs_violations.png"
+
+
+def _columns(envs: set[str]) -> list[tuple[str, tuple[str, ...]]]:
+    cols = [(label, (e,)) for label, e in ENV_COLUMNS if e in envs]
+    cols += [(e, (e,)) for e in sorted(envs - set(ALL_ENVS))]
+    cols.append((DYN_ONLY, tuple(sorted(e for e in envs if e != STATIC_ENV))))
+    cols.append((ALL, tuple(sorted(envs))))
+    return cols
+
+
+def _cell(outcomes: Sequence[bool]) -> dict[str, Any] | None:
+    if not outcomes:
+        return None
+    k, n = int(sum(outcomes)), len(outcomes)
+    lo, hi = clopper_pearson(k, n)
+    return {"k": k, "n": n, "rate": k / n, "ci95": [lo, hi]}
+
+
+def _outcomes(records: Sequence[EpisodeRecord]) -> dict[str, dict[int, bool]]:
+    by: dict[str, dict[int, bool]] = defaultdict(dict)
+    for r in records:
+        by[r.key.env][r.key.seed] = r.success
+    return by
+
+
+def _traces(r: EpisodeRecord) -> list[tuple[dict[str, Any], list[str]]]:
+    """(trace, active constraints) per PPC chunk reset of ``r``."""
+    tr = r.wrapper.get("ppc_trace") or []
+    resets = r.wrapper.get("resets") or []
+    if len(resets) != len(tr):
+        raise ValueError(f"record {r.key}: {len(tr)} PPC trace entries but {len(resets)} resets")
+    return [(t, list(x.get("active_constraints") or [])) for t, x in zip(tr, resets)]
+
+
+def _ms(x: float) -> float | None:
+    return None if not np.isfinite(x) else 1e3 * x
+
+
+def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord],
+                reference: Sequence[EpisodeRecord] | None, cols: list[tuple[str, tuple[str, ...]]],
+                constraint_names: Sequence[str]) -> dict[str, Any]:
+    """One variant's row of :func:`build_ablation_report` (module docstring for the fields)."""
+    own = _outcomes(records)
+    ref = _outcomes(reference) if reference is not None else None
+    cells, paired = {}, {}
+    for label, envs in cols:
+        cells[label] = _cell([s for e in envs for s in own.get(e, {}).values()])
+        if ref is None or cells[label] is None:
+            continue
+        a, b = [], []
+        for e in envs:
+            for seed in sorted(set(own.get(e, {})) & set(ref.get(e, {}))):
+                a.append(own[e][seed])
+                b.append(ref[e][seed])
+        if a:
+            cmp = mcnemar_paired(a, b)
+            paired[label] = {**cmp.to_dict(), "points": 100.0 * (float(np.mean(a)) - float(np.mean(b)))}
+    viol = {k: int(sum(int(r.violations.get(k, 0)) for r in records)) for k in VIOLATION_KINDS}
+    resets = [x for r in records for x in _traces(r)]
+    active_counts = {n: 0 for n in constraint_names}
+    any_active = 0
+    for _, act in resets:
+        for n in act:
+            active_counts[n] = active_counts.get(n, 0) + 1
+        any_active += bool(act)
+    solve_all = [float(t["solve_time_s"]) for t, _ in resets if t.get("solve_time_s") is not None]
+    solve_qp = [float(t["solve_time_s"]) for t, _ in resets
+                if t.get("solve_time_s") is not None and t.get("mode") in QP_MODES]
+    s_all, s_qp = latency_summary(solve_all), latency_summary(solve_qp)
+    solver = solver_table(records)["rows"]
+    return {
+        "variant": v.name, "policy": policy, "label": v.name, "wrapper": v.wrapper,
+        "constraints": None if v.constraints is None else (v.constraints if isinstance(v.constraints, str)
+                                                           else list(v.constraints)),
+        "episodes": len(records), "errors": int(sum(r.error is not None for r in records)),
+        "seeds_per_env": {e: len(s) for e, s in sorted(own.items())},
+        "success": cells, "mcnemar_vs_reference": paired,
+        "chunks_checked": int(sum(r.chunks_checked for r in records)),
+        "violating_chunks": viol, "violating_chunks_total": int(sum(viol.values())),
+        "resets": len(resets),
+        "active": {n: {"resets": c, "share": c / len(resets) if resets else None}
+                   for n, c in active_counts.items()},
+        "any_active": {"resets": any_active, "share": any_active / len(resets) if resets else None},
+        "solve_ms": {"all": {"n": s_all["n"], "p50": _ms(s_all["median"]), "p99": _ms(s_all["p99"])},
+                     "qp": {"n": s_qp["n"], "p50": _ms(s_qp["median"]), "p99": _ms(s_qp["p99"])}},
+        "solver": solver[0] if solver else None,
+    }
+
+
+def build_ablation_report(variants: Sequence[VariantResults], *, reference: str = REFERENCE_VARIANT,
+                          constraint_names: Sequence[str] | None = None) -> dict[str, Any]:
+    """Every variant's row as one JSON-safe dict.
+
+    Parameters
+    ----------
+    variants : sequence of VariantResults
+        :func:`movebench.evaluation.ablation.load_ablation`'s folders, in row order.
+    reference : str
+        The variant McNemar pairs against (same policy); absent: no paired column.
+    constraint_names : sequence of str, optional
+        Columns of the "active" table (default: every name any variant enables or
+        finds active, in first-seen order).
+
+    Returns
+    -------
+    dict
+        ``{"episodes", "reference", "columns", "column_envs", "constraints", "rows"}``;
+        rows ordered by policy, then as ``variants``.
+    """
+    if constraint_names is None:
+        seen: dict[str, None] = {}
+        for v in variants:
+            if isinstance(v.constraints, tuple):
+                seen.update(dict.fromkeys(v.constraints))
+            for r in v.records:
+                for _, act in _traces(r):
+                    seen.update(dict.fromkeys(act))
+        constraint_names = list(seen)
+    envs = {r.key.env for v in variants for r in v.records}
+    cols = _columns(envs)
+    by_policy: dict[str, dict[str, list[EpisodeRecord]]] = defaultdict(dict)
+    for v in variants:
+        for r in v.records:
+            by_policy[r.key.policy].setdefault(v.name, []).append(r)
+    rows = []
+    for policy in sorted(by_policy):
+        ref = by_policy[policy].get(reference)
+        for v in variants:
+            recs = by_policy[policy].get(v.name)
+            if recs:
+                rows.append(variant_row(v, policy, recs, None if v.name == reference else ref, cols,
+                                        constraint_names))
+    return json_safe({"episodes": sum(len(v.records) for v in variants), "reference": reference,
+                      "columns": [c for c, _ in cols], "column_envs": {c: list(e) for c, e in cols},
+                      "constraints": list(constraint_names), "rows": rows})
+
+
+# ------------------------------------------------------------------ Markdown
+
+
+def _pct(x: float | None, nd: int = 0) -> str:
+    return "–" if x is None else f"{100.0 * x:.{nd}f}"
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def _fmt(x: float | None, nd: int = 3) -> str:
+    return "–" if x is None else f"{x:.{nd}f}"
+
+
+def _row_label(r: dict[str, Any], several_policies: bool) -> str:
+    return f"{r['policy']} / {r['variant']}" if several_policies else r["variant"]
+
+
+def render_ablation_markdown(report: dict[str, Any]) -> str:
+    """The report as Markdown: variants, success, McNemar, violations, activity, solve time, solver."""
+    rows_in = report["rows"]
+    many = len({r["policy"] for r in rows_in}) > 1
+    cols, ref = report["columns"], report["reference"]
+    policies = sorted({r["policy"] for r in rows_in})
+    parts = [f"# Constraint ablation ({report['episodes']} episodes; policy: {', '.join(policies)})", "",
+             "## Variants", ""]
+    parts += [_md_table(["Variant", "Wrapper", "Constraints", "Episodes", "Seeds per env", "Errors"], [
+        [_row_label(r, many), r["wrapper"],
+         "closed form (alpha clamped to [1, T/K])" if r["constraints"] is None
+         else (", ".join(r["constraints"]) if isinstance(r["constraints"], list) else r["constraints"]) or "(none)",
+         str(r["episodes"]), _seeds_text(r["seeds_per_env"]), str(r["errors"])] for r in rows_in]), ""]
+
+    parts += ["## Success rate (%), 95 % Clopper–Pearson interval", ""]
+    rows = []
+    for r in rows_in:
+        cells = []
+        for c in cols:
+            x = r["success"].get(c)
+            cells.append("–" if x is None else f"{_pct(x['rate'], 1 if c in (DYN_ONLY, ALL) else 0)} "
+                                               f"[{_pct(x['ci95'][0])}–{_pct(x['ci95'][1])}]")
+        rows.append([_row_label(r, many), *cells])
+    parts += [_md_table(["Variant", *cols], rows), ""]
+
+    parts += [f"## Against `{ref}`: points, exact McNemar p on the paired (env, seed) episodes both ran", ""]
+    rows = []
+    for r in rows_in:
+        if not r["mcnemar_vs_reference"]:
+            continue
+        cells = []
+        for c in cols:
+            m = r["mcnemar_vs_reference"].get(c)
+            cells.append("–" if m is None else f"{m['points']:+.1f} (p={m['p_value']:.2g}, "
+                                               f"{m['a_only']}/{m['b_only']} of {m['n']})")
+        rows.append([_row_label(r, many), *cells])
+    parts += [_md_table(["Variant", *cols], rows) if rows else f"_no variant paired with `{ref}`_", "",
+              f"Cells: points over `{ref}` on the paired episodes (p; episodes only this variant / only `{ref}` "
+              "succeeded in, of the paired ones).", ""]
+
+    parts += ["## Executed chunks violating a limit (Pinocchio checks)", ""]
+    parts += [_md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum"], [
+        [_row_label(r, many), str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS],
+         str(r["violating_chunks_total"])] for r in rows_in]), ""]
+
+    names = report["constraints"]
+    parts += ["## Active constraints: share of PPC chunk resets with the constraint at its bound (%)", ""]
+    parts += [_md_table(["Variant", "Resets", *names, "any"], [
+        [_row_label(r, many), str(r["resets"]),
+         *[_active_text(r, n) for n in names], _pct(r["any_active"]["share"], 1)] for r in rows_in]), "",
+              "`–`: the variant does not enable the constraint (the closed form reports its alpha clamps).", ""]
+
+    parts += ["## Solve time per chunk reset (ms, `solve_time_s` of the PPC trace)", ""]
+    parts += [_md_table(["Variant", "Resets", "p50", "p99", "QP solves", "QP p50", "QP p99"], [
+        [_row_label(r, many), str(r["solve_ms"]["all"]["n"]), _fmt(r["solve_ms"]["all"]["p50"]),
+         _fmt(r["solve_ms"]["all"]["p99"]), str(r["solve_ms"]["qp"]["n"]), _fmt(r["solve_ms"]["qp"]["p50"]),
+         _fmt(r["solve_ms"]["qp"]["p99"])] for r in rows_in]), ""]
+
+    parts += ["## PPC chunk resets by solver outcome (fallback = the projected closed form)", ""]
+    rows = []
+    for r in rows_in:
+        s = r["solver"]
+        if s is None:
+            continue
+        rows.append([_row_label(r, many), str(s["resets"]), *[str(s["outcomes"][k]) for k in SOLVER_OUTCOMES],
+                     ", ".join(f"{k} {s['fallback_by_status'].get(k, 0)}" for k in FALLBACK_STATUSES
+                               if s["fallback_by_status"].get(k)) or "–",
+                     "; ".join(f"{why} ({n})" for why, n in list(s["reasons"].items())[:2]) or "–"])
+    parts += [_md_table(["Variant", "Resets", *SOLVER_OUTCOMES, "Fallbacks by status", "Top reasons"], rows)
+              if rows else "_no PPC resets_", ""]
+    return "\n".join(parts) + "\n"
+
+
+def _active_text(r: dict[str, Any], name: str) -> str:
+    cons = r["constraints"]
+    enabled = name in CLOSED_FORM_CLAMPS if cons is None else (cons == "default" or name in cons)
+    a = r["active"].get(name)
+    if not enabled and (a is None or a["resets"] == 0):
+        return "–"
+    return _pct(None if a is None else a["share"], 1)
+
+
+def _seeds_text(per_env: dict[str, int]) -> str:
+    counts = sorted(set(per_env.values()))
+    return ", ".join(map(str, counts)) if counts else "0"
+
+
+# ------------------------------------------------------------------ plot
+
+
+def _plot_column(report: dict[str, Any]) -> str:
+    """Dyn.Only when there is a dynamic env, else All."""
+    return DYN_ONLY if report["column_envs"].get(DYN_ONLY) else ALL
+
+
+def ablation_figure(report: dict[str, Any]) -> Figure:
+    """Success (Dyn.Only, 95 % interval bars) against the summed violating chunks, one point per variant.
+
+    Parameters
+    ----------
+    report : dict
+        :func:`build_ablation_report`'s output.
+
+    Returns
+    -------
+    Figure
+        One axes; ``ax.containers[0]`` is the errorbar container whose line holds
+        ``x`` = ``violating_chunks_total`` and ``y`` = success (%) in row order; one
+        text label per variant (``ax.texts``).
+    """
+    col = _plot_column(report)
+    rows = [r for r in report["rows"] if r["success"].get(col)]
+    many = len({r["policy"] for r in rows}) > 1
+    x = np.array([r["violating_chunks_total"] for r in rows], dtype=float)
+    y = np.array([100.0 * r["success"][col]["rate"] for r in rows])
+    lo = np.array([100.0 * r["success"][col]["ci95"][0] for r in rows])
+    hi = np.array([100.0 * r["success"][col]["ci95"][1] for r in rows])
+    fig = Figure(figsize=(7.0, 4.8))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.errorbar(x, y, yerr=np.vstack([y - lo, hi - y]), fmt="o", capsize=3, color="C0")
+    for xi, yi, r in zip(x, y, rows):
+        ax.annotate(_row_label(r, many), (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xlabel("executed chunks violating a limit (sum over reachability, joint velocity, workspace, V_max)")
+    ax.set_ylabel(f"success, {col} (%)")
+    ax.set_title("Constraint ablation: success vs violations per variant (95 % CI)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def write_ablation_report(variants: Sequence[VariantResults], out_dir: str | Path, *,
+                          reference: str = REFERENCE_VARIANT) -> tuple[dict[str, Any], str]:
+    """Write ``report.json``, ``report.md`` and the plot into ``out_dir``; return (report, Markdown)."""
+    rep = build_ablation_report(variants, reference=reference)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(rep, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    md = render_ablation_markdown(rep)
+    if rep["rows"]:
+        fig = ablation_figure(rep)
+        fig.savefig(out / PLOT_NAME, dpi=120)
+        md += f"\n## Plot\n\n![success vs violations]({PLOT_NAME})\n"
+    (out / "report.md").write_text(md)
+    return rep, md
