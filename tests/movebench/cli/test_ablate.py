@@ -22,6 +22,8 @@ ENV = "MoveBench-MovingHard-v1"
     (["--wrappers", "open_loop"], "movebench ablate: --wrappers: not an ablation flag: every variant runs ppc_qp"),
     (["--ppc", "constraints=('vmax',)"], "movebench ablate: --ppc: constraints: set by each ablation variant"),
     (["--ppc", "lam=-1"], "movebench ablate: --ppc: config.lam: expected a finite number > 0"),
+    (["--variants", "none", "--ppc", "T=32"],
+     "movebench ablate: --ppc: variant none (constraints=()): its wrapper cannot be built: config.T: expected <= "),
     (["--delay", "-1"], "movebench ablate: --delay: expected an int >= 0 (env steps), got -1"),
     (["--workers", "0"], "movebench ablate: --workers: expected an int >= 1, got 0"),
     (["--envs", "Sideways"], "--envs: unknown environment 'Sideways'"),
