@@ -313,9 +313,9 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
     Returns
     -------
     Figure
-        One axes; ``ax.containers[0]`` is the errorbar container whose line holds
-        ``x`` = ``violating_chunks_total`` and ``y`` = success (%) in row order; one
-        text label per variant (``ax.texts``).
+        One axes; ``ax.lines[k]`` is variant ``k``'s point (``x`` =
+        ``violating_chunks_total``, ``y`` = success in %, in row order; its label the
+        variant), ``ax.containers[0]`` the 95 % interval bars.
     """
     col = _plot_column(report)
     rows = [r for r in report["rows"] if r["success"].get(col)]
@@ -324,12 +324,17 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
     y = np.array([100.0 * r["success"][col]["rate"] for r in rows])
     lo = np.array([100.0 * r["success"][col]["ci95"][0] for r in rows])
     hi = np.array([100.0 * r["success"][col]["ci95"][1] for r in rows])
-    fig = Figure(figsize=(7.0, 4.8))
+    fig = Figure(figsize=(9.0, 4.8))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    ax.errorbar(x, y, yerr=np.vstack([y - lo, hi - y]), fmt="o", capsize=3, color="C0")
-    for xi, yi, r in zip(x, y, rows):
-        ax.annotate(_row_label(r, many), (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.errorbar(x, y, yerr=np.vstack([y - lo, hi - y]), fmt="none", capsize=3, color="0.6", zorder=1)
+    # One marker per variant (colour x shape), named in the legend: labels beside the
+    # points overlap when variants share a violation count.
+    markers = "os^DvP*X"
+    for i, (xi, yi, r) in enumerate(zip(x, y, rows)):
+        ax.plot([xi], [yi], linestyle="none", marker=markers[(i // 10) % len(markers)], color=f"C{i % 10}",
+                markersize=7, label=_row_label(r, many), zorder=2)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
     ax.set_xlabel("executed chunks violating a limit (sum over reachability, joint velocity, workspace, V_max)")
     ax.set_ylabel(f"success, {col} (%)")
     ax.set_title("Constraint ablation: success vs violations per variant (95 % CI)")

@@ -121,11 +121,17 @@ def test_markdown_labels_rows_by_variant(report):
 def test_the_figure_plots_each_variants_dynamic_success_against_its_violations(report):
     fig = ablation_figure(report)
     ax = fig.axes[0]
-    line = ax.containers[0].lines[0]
+    points = [ln for ln in ax.lines if ln.get_label() in ("all", "none", "only_vmax")]
+    assert [ln.get_label() for ln in points] == ["all", "none", "only_vmax"]
     # Reachability on every odd seed (all: 3 per env; only_vmax: seed 1 per env) plus none's 30 others.
-    assert list(line.get_xdata()) == [6.0, 36.0, 2.0]
-    assert list(line.get_ydata()) == pytest.approx([50.0, 50.0, 100.0])
-    assert [t.get_text() for t in ax.texts] == ["all", "none", "only_vmax"]
+    assert [float(ln.get_xdata()[0]) for ln in points] == [6.0, 36.0, 2.0]
+    assert [float(ln.get_ydata()[0]) for ln in points] == pytest.approx([50.0, 50.0, 100.0])
+    # The interval bars: Clopper-Pearson of 3/6 for all and none, 3/3 for only_vmax (in %).
+    (bars,) = ax.containers[0].lines[2]
+    segs = bars.get_segments()
+    ends = [y for s in segs for y in (s[0][1], s[1][1])]
+    assert ends == pytest.approx([11.811, 88.189, 11.811, 88.189, 100 * 0.025 ** (1 / 3), 100.0], abs=1e-3)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["all", "none", "only_vmax"]
     assert DYN_ONLY in ax.get_ylabel()
 
 
