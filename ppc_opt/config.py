@@ -9,7 +9,8 @@ PathProfile = Literal["optimal", "linear"]
 DpSource = Literal["tcp", "chunk"]
 
 #: Constraint names understood by the QP (SPEC §5).
-CONSTRAINT_NAMES: tuple[str, ...] = ("pace_floor", "chunk_budget", "vmax", "workspace", "joint_velocity")
+CONSTRAINT_NAMES: tuple[str, ...] = ("pace_floor", "chunk_budget", "vmax", "workspace", "joint_velocity",
+                                     "reachability")
 
 #: xArm6 joint velocity limits (rad/s, SPEC §6).
 XARM6_QDOT_MAX_RADPS: tuple[float, ...] = (3.14, 3.14, 3.14, 3.14, 3.14, 3.14)
@@ -44,7 +45,8 @@ class PPCConfig:
     Constraints (SPEC §5)
         constraints : ``"default"`` or a tuple of names from ``CONSTRAINT_NAMES``.
             ``"default"``: pace_floor, chunk_budget, vmax always; workspace when a TCP
-            position is given; joint_velocity when a Jacobian is given.
+            position is given; joint_velocity when a Jacobian is given; reachability
+            when reachability rows (``reach_rows``, built by the caller) are given.
         workspace_lo_m, workspace_hi_m : workspace box corners (m, world frame).
         qdot_max_radps : joint velocity limits (rad/s), one per Jacobian column.
         backend : QP backend name (``solvers`` registry).

@@ -3,7 +3,7 @@
 ::
 
     ppc_opt.correct(chunk, v, *, mode="closed", accel=None, dp=None, tcp=None,
-                    jacobian=None, config=None) -> Correction
+                    jacobian=None, reach_rows=None, config=None) -> Correction
 
 Modes (one cost, SPEC §2):
 
@@ -58,6 +58,7 @@ from ppc_opt.validation import (
     check_jacobian,
     check_lam,
     check_lead,
+    check_reach_rows,
     check_vec3,
     context,
     resolve_constraints,
@@ -219,6 +220,7 @@ def correct(
     dp: np.ndarray | None = None,
     tcp: np.ndarray | None = None,
     jacobian: np.ndarray | None = None,
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
     config: PPCConfig | None = None,
 ) -> Correction:
     """Correct one action chunk for a moving target (SPEC §1-§5).
@@ -247,6 +249,13 @@ def correct(
         ``joint_velocity`` constraint on (qp/auto, default constraints):
         ``|pinv(J_pos) u_k| <= qdot_max * dt`` per step. It is the only way in for
         that constraint; ``ppc_opt`` takes no joint state.
+    reach_rows : (A (m, 3), b (m,)) pair of arrays, optional
+        Reachability rows ``A p_j <= b`` (m) on every executed TCP waypoint
+        ``p_j = tcp + u_0 + .. + u_{j-1}``, j = 1..k_exec, built by the caller from its
+        robot model at the current joint state (e.g. an inner polytope of the reachable
+        set: ``movebench.robot.reachability``; ``ppc_opt`` knows no robot). Needs
+        ``tcp``. Giving it switches the ``reachability`` constraint on (qp/auto,
+        default constraints); zero rows enable it with nothing to enforce.
     config : PPCConfig, optional
         Paper defaults when None.
 
@@ -276,14 +285,16 @@ def correct(
     qp, auto   ``pace_floor``, ``chunk_budget``, ``vmax`` always (they need no data);
                ``workspace`` when ``tcp`` is given (it needs the start point);
                ``joint_velocity`` when ``jacobian`` is given (it needs the map from
-               TCP steps to joint increments).
+               TCP steps to joint increments); ``reachability`` when ``reach_rows``
+               is given.
     ========== ======================================================================
 
     An explicit ``config.constraints`` tuple enables exactly those names in qp/auto
-    and then requires the data they need (``PPCInputError`` naming ``tcp`` or
-    ``jacobian`` otherwise).
+    and then requires the data they need (``PPCInputError`` naming ``tcp``,
+    ``jacobian`` or ``reach_rows`` otherwise).
     """
-    return _correct(chunk, v, mode=mode, accel=accel, dp=dp, tcp=tcp, jacobian=jacobian, config=config)
+    return _correct(chunk, v, mode=mode, accel=accel, dp=dp, tcp=tcp, jacobian=jacobian, config=config,
+                    reach_rows=reach_rows)
 
 
 def _correct(
@@ -301,12 +312,13 @@ def _correct(
     alpha_filter: Callable[[float], float] | None = None,
     lead_steps: float = 0.0,
     solver: Backend | None = None,
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Correction:
     """:func:`correct` plus the stateful wrapper's plumbing (called by :class:`ppc_opt.PPC`).
 
     Parameters
     ----------
-    chunk, v, mode, accel, dp, tcp, jacobian, config
+    chunk, v, mode, accel, dp, tcp, jacobian, config, reach_rows
         As :func:`correct`.
     lam : float, optional
         Path-effort weight overriding ``config.lam`` (the wrapper's ``config.lam/K_kal``).
@@ -357,7 +369,10 @@ def _correct(
         tcp = check_vec3("tcp", tcp, "m")
     if jacobian is not None:
         jacobian = check_jacobian(jacobian, cfg)
-    names = resolve_constraints(ctx, tcp, jacobian) if mode != "closed" else _CLAMPS
+    if reach_rows is not None:
+        reach_rows = check_reach_rows(reach_rows, tcp)
+    names = resolve_constraints(ctx, tcp, jacobian, reach_rows) if mode != "closed" else _CLAMPS
+    reach = reach_rows if "reachability" in names else None
     if mode != "closed":
         if solver is None:                                       # PPC checked its own at construction
             solver = backend(cfg.backend)
@@ -367,7 +382,7 @@ def _correct(
     if accel is None and nv2 == 0.0:
         if mode == "closed":
             return _identity(chunk, ctx, kexec_cap, dp, v, None, t0, names)
-        return _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver)
+        return _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver, reach)
 
     cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter,
                       lead_steps=lead_steps)
@@ -380,12 +395,12 @@ def _correct(
     norm = vmax_norm(solver)
     if mode == "auto" and _closed_is_qp_optimum(cf, ctx, names):
         out = warp_chunk(chunk, cf.alpha, cf.n, cf.deltas, T)
-        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
         if not margins or max(margins.values()) <= FEAS_TOL:
             active = tuple(k for k, m in margins.items() if m >= -ACTIVE_TOL) + _clamps_active(cf, ctx)
             return _closed(out, cf, dp, names, active, t0)
     return _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_cap, cf,
-                     alpha_filter is not None, t0, norm, lead_steps)
+                     alpha_filter is not None, t0, norm, lead_steps, reach)
 
 
 def _closed(out: np.ndarray, cf: ClosedForm, dp: np.ndarray, names: tuple[str, ...], active: tuple[str, ...],
@@ -415,19 +430,20 @@ def _closed_is_qp_optimum(cf, ctx: Context, names: tuple[str, ...]) -> bool:
     return True
 
 
-def _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver) -> Correction:
+def _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver, reach=None) -> Correction:
     """Zero target motion in qp/auto: the input rows unchanged when they meet every enabled
     constraint (bit for bit); otherwise the closest chunk that does (the QP with alpha = 1
     and the target at rest: its cost is the deviation from the plan), status from the QP."""
     n = k_exec(1.0, ctx.T, ctx.K, ctx.H, kexec_cap)
     jp = pinv_position_jacobian(jacobian) if "joint_velocity" in names else None
     norm = vmax_norm(solver)
-    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0, vmax_norm=norm)
+    margins = constraint_margins(chunk[:n, :3], tcp, jp, ctx.cfg, names, alpha=1.0, vmax_norm=norm,
+                                 reach_rows=reach)
     bad = [k for k, m in margins.items() if m > FEAS_TOL]
     if bad:
         cf = solve_closed(dp, v, None, ctx.cfg, lam=lam, kexec_cap=kexec_cap)
         out = _solve_qp(solver, chunk, v, None, dp, tcp, jp, ctx.cfg, ctx, names, lam, kexec_cap, cf, True, t0,
-                        norm)
+                        norm, reach=reach)
         why = f"input chunk violates {', '.join(bad)}"
         reason = why if out.fallback_reason is None else f"{why}; {out.fallback_reason}"
         return replace(out, fallback_reason=reason)
@@ -468,7 +484,7 @@ class _Solves:
 
 
 def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_cap, cf, alpha_pinned, t0, norm,
-              lead=0.0):
+              lead=0.0, reach=None):
     """SPEC §5 with a consistent window (docs/derivation.md "Consistent window").
 
     No try/except here (issue 8): a solver reports what it legitimately can (not
@@ -483,11 +499,11 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_
 
     def build(n: int, alpha_ref: float, fixed: bool):
         return build_problem(xyz, dp, v, accel, n, cfg, names, lam=lam, alpha_ref=alpha_ref, alpha_fixed=fixed,
-                             tcp=tcp, jacobian_pinv=jp, with_cones=cones, lead_steps=lead)
+                             tcp=tcp, jacobian_pinv=jp, with_cones=cones, lead_steps=lead, reach_rows=reach)
 
     def fail(what: str) -> Correction:
         return _fallback(chunk, cf, v, dp, tcp, jp, cfg, ctx, names, runs.status, runs.iterations,
-                         f"solver {cfg.backend}{what}: {runs.status}", t0, norm, runs.overrun)
+                         f"solver {cfg.backend}{what}: {runs.status}", t0, norm, runs.overrun, reach)
 
     n = cf.n
     prob = build(n, cf.alpha, alpha_pinned)
@@ -495,10 +511,10 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_
         # Both channels fixed (use_delta=False and alpha fixed): nothing to optimise;
         # the chunk at alpha_ref is still made to meet the constraints.
         out = warp_chunk(chunk, prob.alpha_ref, n, np.zeros((n, 3)), T)
-        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
         status = "ok"
         if margins and max(margins.values()) > FEAS_TOL:
-            out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names, norm)
+            out, margins = _project(chunk, out, prob.alpha_ref, n, tcp, jp, cfg, names, norm, reach)
             status = "projected"
         deltas = out[:, :3] - warp_xyz(xyz, prob.alpha_ref, n)
         return _finish(out, prob.alpha_ref, n, deltas, v, dp, "qp", names, margins, status, None, 0, t0,
@@ -539,7 +555,7 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_
                     break
                 n, alpha = m, alpha_m
     out = warp_chunk(chunk, alpha, n, deltas, T)
-    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+    margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
     worst = max(margins.values()) if margins else -np.inf
     if worst > FEAS_TOL and prob.alpha_free and alpha != prob.alpha_ref:
         # The rows were linearised around the reference alpha; at the QP's alpha the
@@ -550,11 +566,11 @@ def _solve_qp(solver, chunk, v, accel, dp, tcp, jp, cfg, ctx, names, lam, kexec_
             return fail(" (re-solve at fixed alpha)")
         deltas = prob.decode(x)[1]
         out = warp_chunk(chunk, alpha, n, deltas, T)
-        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+        margins = constraint_margins(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
         worst = max(margins.values()) if margins else -np.inf
     status = "ok"
     if worst > FEAS_TOL:
-        out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
+        out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm, reach)
         status = "projected"
         deltas = out[:, :3] - warp_xyz(xyz, alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "qp", names, margins, status, runs.status, runs.iterations, t0,
@@ -570,21 +586,21 @@ def _clip_alpha(alpha: float, ctx: Context, names: tuple[str, ...]) -> float:
     return alpha if alpha > 0.0 else 1.0
 
 
-def _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm):
-    steps = project_steps(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm)
+def _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm, reach=None):
+    steps = project_steps(out[:, :3], tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
     out = out.copy()
     out[:, :3] = steps
-    return out, constraint_margins(steps, tcp, jp, cfg, names, vmax_norm=norm)
+    return out, constraint_margins(steps, tcp, jp, cfg, names, vmax_norm=norm, reach_rows=reach)
 
 
 def _fallback(chunk, cf, v, dp, tcp, jp, cfg, ctx, names, solver_status, iterations, reason, t0, norm,
-              overrun=False):
+              overrun=False, reach=None):
     """SPEC §5 safe fallback: the closed form projected onto the box constraints."""
     T = ctx.T
     alpha = min(max(cf.alpha, 1.0), ctx.alpha_max)
     n = cf.n
     out = warp_chunk(chunk, alpha, n, cf.deltas, T)
-    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm)
+    out, margins = _project(chunk, out, alpha, n, tcp, jp, cfg, names, norm, reach)
     deltas = out[:, :3] - warp_xyz(chunk[:T, :3], alpha, n)
     return _finish(out, alpha, n, deltas, v, dp, "fallback", names, margins, "fallback", solver_status,
                    iterations, t0, reason, ctx, overrun)

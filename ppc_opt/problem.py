@@ -34,6 +34,9 @@ re-solves with alpha fixed when it matters.
                           exact cone ``|u_k|_2 <= v_max*dt`` per step replacing them)
 ``workspace``             ``lo <= p_tcp + u_0 + .. + u_{j-1} <= hi``, j = 1..n
 ``joint_velocity``        ``|pinv(J_pos) u_k| <= qdot_max*dt`` per joint
+``reachability``          ``A_r (p_tcp + u_0 + .. + u_{j-1}) <= b_r``, j = 1..n: the
+                          caller's rows (e.g. an inner polytope of the robot's
+                          reachable set; ``ppc_opt`` knows no robot)
 ========================  ===================================================
 
 When alpha is fixed (``|dp| ~ 0``, ``use_alpha=False``, a filtered alpha, or the
@@ -224,6 +227,7 @@ def build_problem(
     jacobian_pinv: np.ndarray | None = None,
     with_cones: bool = True,
     lead_steps: float = 0.0,
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PPCProblem:
     """Build the QP of SPEC §5 for window ``n``.
 
@@ -258,6 +262,9 @@ def build_problem(
     lead_steps : float
         Latency lead ``L`` (env steps): the target offsets become
         ``(j+L) v + (j+L)^2 a/2`` (docs/derivation.md), as in the closed form.
+    reach_rows : (A (m, 3), b (m,)), optional
+        ``A p_j <= b`` for every waypoint ``p_j = tcp + u_0 + .. + u_{j-1}``; needed by
+        ``reachability`` (with ``tcp``).
 
     Returns
     -------
@@ -271,6 +278,9 @@ def build_problem(
         raise ValueError("build_problem: the workspace constraint needs tcp (3,) in m")
     if "joint_velocity" in constraints and jacobian_pinv is None:
         raise ValueError("build_problem: the joint_velocity constraint needs jacobian_pinv (n_joints, 3)")
+    reach = "reachability" in constraints and reach_rows is not None and reach_rows[0].shape[0] > 0
+    if "reachability" in constraints and (reach_rows is None or tcp is None):
+        raise ValueError("build_problem: the reachability constraint needs reach_rows (A (m, 3), b (m,)) and tcp")
     st = _structure(n)
     dpn = math.sqrt(float(dp @ dp))
     pace_on = cfg.use_alpha and dpn > DP_EPS_M
@@ -310,6 +320,15 @@ def build_problem(
     nj = 0 if jacobian_pinv is None else jacobian_pinv.shape[0]
     rows = _rows(n, constraints if type(constraints) is tuple else tuple(constraints), nj)
     A = rows.A.copy()
+    labels = rows.labels
+    m0 = A.shape[0]
+    if reach:
+        assert reach_rows is not None
+        Ar = reach_rows[0]
+        mr = Ar.shape[0]
+        # waypoint j = tcp + sum_{i<j} u_i: row block j has Ar on the d columns of steps 0..j-1
+        A = np.vstack([A, np.hstack([np.zeros((n * mr, 1)), np.kron(np.tril(np.ones((n, n))), Ar)])])
+        labels = labels + ("reachability",) * (n * mr)
     m = A.shape[0]
     l = np.empty(m)
     u = np.empty(m)
@@ -351,6 +370,15 @@ def build_problem(
             sh = shift @ Jp.T                                           # (n, nj)
             l[sj] = (-lim - sh).reshape(-1)
             u[sj] = (lim - sh).reshape(-1)
+        if reach:
+            assert reach_rows is not None and tcp is not None
+            Ar, br = reach_rows
+            sr = slice(m0, m)
+            A[sr, 0] = (np.cumsum(e_rows, axis=0) @ Ar.T).reshape(-1)
+            way = np.cumsum(shift, axis=0)
+            way += tcp
+            l[sr] = -np.inf
+            u[sr] = (br - way @ Ar.T).reshape(-1)
 
     lb = ub = None
     floor = "pace_floor" in constraints
@@ -364,7 +392,7 @@ def build_problem(
     delta_free = cfg.use_delta
     if not alpha_free or not delta_free:
         P, q, A, l, u, lb, ub, cones = _restrict(P, q, A, l, u, lb, ub, cones, s_ref, alpha_free, delta_free)
-    qp = QPProblem(P=P, q=q, A=A, l=l, u=u, lb=lb, ub=ub, row_labels=rows.labels, cones=tuple(cones))
+    qp = QPProblem(P=P, q=q, A=A, l=l, u=u, lb=lb, ub=ub, row_labels=labels, cones=tuple(cones))
     return PPCProblem(qp=qp, n=n, alpha_ref=alpha_ref, dp_norm=dpn, e=e, alpha_free=alpha_free,
                       delta_free=delta_free, constraints=tuple(constraints))
 
@@ -433,6 +461,7 @@ def constraint_margins(
     *,
     alpha: float | None = None,
     vmax_norm: str = "inf",
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, float]:
     """Signed worst margin of each named constraint on an executed chunk.
 
@@ -442,7 +471,8 @@ def constraint_margins(
     exact speed cone of a conic backend).
     ``pace_floor`` / ``chunk_budget`` need ``alpha``; without it they are left out.
     A constraint whose data is missing (workspace without ``tcp``, joint_velocity
-    without a Jacobian) is left out too.
+    without a Jacobian, reachability without ``tcp`` or rows, or with zero rows) is
+    left out too. ``reachability``: ``max_j,r (A p_j - b)_r`` (m for unit normals).
     """
     out: dict[str, float] = {}
     cfg = config
@@ -465,6 +495,11 @@ def constraint_margins(
                 continue
             dq = np.abs(chunk_xyz @ jacobian_pinv.T)
             out[name] = float((dq - np.asarray(cfg.qdot_max_radps) * cfg.dt_s).max())
+        elif name == "reachability":
+            if tcp is None or reach_rows is None or not reach_rows[0].shape[0]:
+                continue
+            way = tcp + np.cumsum(chunk_xyz, axis=0)
+            out[name] = float((way @ reach_rows[0].T - reach_rows[1]).max())
         elif name == "pace_floor" and alpha is not None:
             out[name] = 1.0 - alpha
         elif name == "chunk_budget" and alpha is not None:
@@ -481,6 +516,7 @@ def check_constraints(
     *,
     alpha: float | None = None,
     vmax_norm: str = "inf",
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, float]:
     """Worst violation (>= 0; 0 = satisfied) of each named constraint on an executed chunk.
 
@@ -499,14 +535,17 @@ def check_constraints(
         Pace, to check ``pace_floor`` / ``chunk_budget``.
     vmax_norm : {"inf", "2"}
         Per-axis box (QP backends) or Euclidean speed (the conic backend).
+    reach_rows : (A (m, 3), b (m,)), optional
+        Waypoint rows ``A p_j <= b``; needed by ``reachability`` (with ``tcp``).
 
     Returns
     -------
     dict name -> violation (m/step, m, rad/step, or alpha units).
     """
     jp = None if jacobian is None else pinv_position_jacobian(np.asarray(jacobian, dtype=float))
+    rows = None if reach_rows is None else (np.asarray(reach_rows[0], float), np.asarray(reach_rows[1], float))
     margins = constraint_margins(np.asarray(chunk_xyz, dtype=float), None if tcp is None else np.asarray(tcp, float),
-                                 jp, config, names, alpha=alpha, vmax_norm=vmax_norm)
+                                 jp, config, names, alpha=alpha, vmax_norm=vmax_norm, reach_rows=rows)
     return {k: max(0.0, m) for k, m in margins.items()}
 
 
@@ -517,12 +556,17 @@ def project_steps(
     config: PPCConfig,
     names: tuple[str, ...],
     vmax_norm: str = "inf",
+    reach_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Project per-step translations onto the box constraints, step by step (SPEC §5 fallback).
 
     For each step in order: clip the next waypoint into the workspace box (if enabled),
     clip the step to the ``vmax`` box (``vmax_norm="2"``: scale it to the speed ball),
-    then scale it down to meet the joint-velocity limits. Each operation keeps the previous ones satisfied (a clip or a down-scaling
+    then scale it down to meet the joint-velocity limits, then scale it down until the
+    next waypoint meets the reachability rows ``A p <= b`` (if enabled; the rows bound a
+    convex set, so when the current waypoint meets them the segment towards the next
+    one meets them up to a largest fraction; a row the current waypoint already breaks
+    only forbids steps that break it further). Each operation keeps the previous ones satisfied (a clip or a down-scaling
     moves the waypoint toward the current one, which is inside the box), so the result
     satisfies every enabled constraint whenever that is possible at all. If the TCP
     starts outside the workspace, the steps move toward the box as fast as the other
@@ -541,6 +585,7 @@ def project_steps(
     use_ws = "workspace" in names and tcp is not None
     use_v = "vmax" in names
     use_j = "joint_velocity" in names and jacobian_pinv is not None
+    use_r = "reachability" in names and tcp is not None and reach_rows is not None and reach_rows[0].shape[0] > 0
     r = cfg.v_max_mps * cfg.dt_s
     lo = np.asarray(cfg.workspace_lo_m, dtype=float)
     hi = np.asarray(cfg.workspace_hi_m, dtype=float)
@@ -562,6 +607,16 @@ def project_steps(
             worst = float(np.max(dq / lim))
             if worst > 1.0:
                 u = u / worst
+        if use_r:
+            assert reach_rows is not None and p is not None
+            slack = reach_rows[1] - reach_rows[0] @ p                 # >= 0: row met at p
+            rate = reach_rows[0] @ u
+            grow = rate > 0.0
+            if grow.any():
+                frac = np.where(slack[grow] > 0.0, slack[grow], 0.0) / rate[grow]
+                t = float(frac.min())
+                if t < 1.0:
+                    u = u * t
         out[k] = u
         if p is not None:
             p = p + u

@@ -180,7 +180,24 @@ def check_jacobian(jacobian: object, cfg: PPCConfig) -> np.ndarray:
     return arr
 
 
-def resolve_constraints(ctx: Context, tcp: np.ndarray | None, jacobian: np.ndarray | None) -> tuple[str, ...]:
+def check_reach_rows(reach_rows: object, tcp: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """``reach_rows = (A (m, 3), b (m,))``: ``A p <= b`` (m) for every TCP waypoint ``p``; needs ``tcp``."""
+    expected = "a pair (A (m, 3) in 1/m or unitless, b (m,) in m): A p <= b for every TCP waypoint p"
+    if not isinstance(reach_rows, (tuple, list)) or len(reach_rows) != 2:
+        raise PPCInputError("reach_rows", expected, type(reach_rows).__name__)
+    A = _as_float_array("reach_rows", reach_rows[0], expected)
+    b = _as_float_array("reach_rows", reach_rows[1], expected)
+    if A.ndim != 2 or A.shape[1] != 3 or b.shape != (A.shape[0],):
+        raise PPCInputError("reach_rows", expected, f"A {A.shape}, b {b.shape}")
+    if not (np.isfinite(A).all() and np.isfinite(b).all()):
+        raise PPCInputError("reach_rows", "finite A and b", "NaN or inf")
+    if tcp is None:
+        raise PPCInputError("tcp", "a (3,) TCP position (m): reach_rows constrain the waypoints tcp + sum u", None)
+    return A, b
+
+
+def resolve_constraints(ctx: Context, tcp: np.ndarray | None, jacobian: np.ndarray | None,
+                        reach_rows: object = None) -> tuple[str, ...]:
     """The constraint names a qp/auto call enables (docs/api.md "Which constraints")."""
     names: tuple[str, ...]
     if ctx.explicit is None:
@@ -189,8 +206,13 @@ def resolve_constraints(ctx: Context, tcp: np.ndarray | None, jacobian: np.ndarr
             names += ("workspace",)
         if jacobian is not None:
             names += ("joint_velocity",)
+        if reach_rows is not None:
+            names += ("reachability",)
         return names
     names = ctx.explicit
+    if "reachability" in names and reach_rows is None:
+        raise PPCInputError("reach_rows", "(A (m, 3), b (m,)) waypoint rows: the 'reachability' constraint is "
+                            "enabled", None)
     if "workspace" in names and tcp is None:
         raise PPCInputError("tcp", "a (3,) TCP position (m): the 'workspace' constraint is enabled", None)
     if "joint_velocity" in names and jacobian is None:

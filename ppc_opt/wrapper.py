@@ -254,7 +254,7 @@ class PPC:
     def correct(self, chunk: np.ndarray, v: Any, *, accel: Any = None, tcp: Any = None,
                 obj_pos: Any = None, obj_vel: Any = None, q: Any = None,
                 jacobian: Any = None, v_var: float = 0.0, holding: bool = False,
-                lead_steps: float = 0.0) -> Correction:
+                lead_steps: float = 0.0, reach_rows: Any = None) -> Correction:
         """Correct one chunk at a chunk reset.
 
         Parameters
@@ -290,6 +290,10 @@ class PPC:
         lead_steps : float
             Env steps between the chunk's observation and the start of its execution
             (inference latency); the correction leads the target by as much.
+        reach_rows : (A (m, 3), b (m,)), optional
+            Reachability rows ``A p <= b`` on every executed TCP waypoint, built by the
+            caller at the current joint state (:func:`ppc_opt.correct`); switches the
+            ``reachability`` constraint on in qp/auto. Needs a TCP position.
 
         Returns
         -------
@@ -346,7 +350,7 @@ class PPC:
                     # qp/auto: the bare chunk, unless it breaks an enabled constraint
                     # (then the closest chunk that does not; SPEC §5 "never unsafe").
                     out = _correct(chunk, np.zeros(3), mode=self.mode, dp=dp, tcp=tcp, jacobian=jacobian,
-                                   config=cfg, solver=self.solver)
+                                   config=cfg, solver=self.solver, reach_rows=reach_rows)
                     out = replace(out, bypass_reason=gate_reason)
             else:
                 m = latch.update(vt)
@@ -366,7 +370,7 @@ class PPC:
                 out = _correct(
                     chunk, v, mode=self.mode, accel=accel, dp=dp, tcp=tcp, jacobian=jacobian,
                     config=cfg, lam=lam_arg, kexec_cap=latch.cap if m else None, alpha_filter=hook,
-                    lead_steps=lead_steps, solver=self.solver)
+                    lead_steps=lead_steps, solver=self.solver, reach_rows=reach_rows)
                 if not filt.measured:
                     # Gain 1 (the filter output is the measurement itself), or a path of
                     # ``correct`` that did not call the hook (zero target motion): the

@@ -17,6 +17,10 @@ position. At each chunk reset (a chunk delivered by the latency model) it calls
 * the joint state and, when the runner supplies ``jacobian_fn(qpos) -> (3, 6)``
   (Pinocchio, :mod:`movebench.robot.kinematics`), the TCP position Jacobian for the
   ``joint_velocity`` constraint;
+* in qp/auto, the reachability rows ``A p <= b`` on the TCP waypoints built from the
+  joint state (:class:`movebench.robot.reachability.ReachabilityRows`: an inner
+  polytope of the xArm6's reachable set at the held orientation) for the
+  ``reachability`` constraint;
 
 executes ``Correction.chunk`` (its ``K_exec`` rows) and re-queries ``delay_steps``
 before they run out, like every :class:`~movebench.wrappers.base.PlanWrapper`.
@@ -27,7 +31,8 @@ executes exactly the open-loop baseline's actions (tests/movebench/wrappers/test
 
 Per reset it records the PPC trace (:class:`ppc_opt.ResetTrace` fields) and the
 wrapper overhead: ``perf_counter`` around the :meth:`~ppc_opt.PPC.correct` call
-(``overhead_s``), the Jacobian evaluation separately (``jacobian_s``).
+(``overhead_s``), the Jacobian evaluation separately (``jacobian_s``), the
+reachability rows separately (``reach_s``).
 """
 from __future__ import annotations
 
@@ -40,12 +45,15 @@ import numpy as np
 
 from movebench.jsonsafe import json_safe
 from movebench.policies.base import ChunkPolicy, Snapshot
+from movebench.robot.kinematics import XArm6Kinematics
+from movebench.robot.reachability import ReachabilityRows
 from movebench.wrappers.base import OPEN_GRIPPER, PlanWrapper
 from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, PendingChunk
 from movebench.wrappers.velocity import VelocityEstimate, VelocitySource
 from ppc_opt import PPC, PPCConfig
 
 JacobianFn = Callable[[np.ndarray], np.ndarray]
+ReachFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 _MODES = ("closed", "qp", "auto")
 
 
@@ -86,6 +94,13 @@ class PPCWrapper(PlanWrapper):
         Lead the target by the steps between the chunk's observation and the start of
         its execution (``lead_steps`` of :func:`ppc_opt.correct`): the policy planned
         for where the target was, PPC corrects for where it will be.
+    reachability : bool or callable
+        qp/auto: pass reachability rows each reset. True: built with
+        :class:`~movebench.robot.reachability.ReachabilityRows` on the Pinocchio model
+        behind ``jacobian_fn`` (a bound :class:`XArm6Kinematics` method) or a default
+        one; a callable ``qpos (6,) -> (A (m, 3), b (m,))`` builds them itself; False:
+        none (the ``reachability`` constraint stays off). Closed mode and an explicit
+        ``config.constraints`` without ``"reachability"`` never build rows.
     warmup : bool
         Run one throw-away correction at construction so that one-time costs (the QP
         backend's lazy import and set-up: ~11 ms measured here for DAQP, against
@@ -96,7 +111,8 @@ class PPCWrapper(PlanWrapper):
                  config: PPCConfig | None = None, jacobian_fn: JacobianFn | None = None,
                  use_accel: bool = True, sim_velocity_gate: bool = True,
                  delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING, initial_gripper: float = OPEN_GRIPPER,
-                 warmup: bool = True, latency_lead: bool = True) -> None:
+                 warmup: bool = True, latency_lead: bool = True,
+                 reachability: bool | ReachFn = True) -> None:
         super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if mode not in _MODES:
             raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
@@ -111,6 +127,7 @@ class PPCWrapper(PlanWrapper):
         self.use_accel = bool(use_accel)
         self.sim_velocity_gate = bool(sim_velocity_gate)
         self.latency_lead = bool(latency_lead)
+        self.reach_fn = self._reach_fn(reachability)
         if self.chunk_size < self.ppc.config.T:
             raise ValueError(f"config.T: expected <= policy.chunk_size = {self.chunk_size} (rows PPC may read), "
                              f"got {self.ppc.config.T}; pass PPCConfig(T={self.chunk_size})")
@@ -118,6 +135,19 @@ class PPCWrapper(PlanWrapper):
             raise ValueError(f"delay_steps: {self.delay_steps} leaves no live row of a {self.chunk_size}-row chunk")
         if warmup:
             self._warmup()
+
+    def _reach_fn(self, reachability: bool | ReachFn) -> ReachFn | None:
+        cons = self.ppc.config.constraints
+        wanted = self.mode != "closed" and (cons == "default" or "reachability" in cons)
+        if callable(reachability):
+            return reachability if wanted else None
+        if not isinstance(reachability, bool):
+            raise ValueError("reachability: expected a bool or a callable qpos (6,) -> (A (m, 3), b (m,))")
+        if not (reachability and wanted):
+            return None
+        kin = getattr(self.jacobian_fn, "__self__", None)
+        rows = ReachabilityRows(kin if isinstance(kin, XArm6Kinematics) else XArm6Kinematics())
+        return rows.rows
 
     def _warmup(self) -> None:
         """One correction of a synthetic chunk (qp/auto: one that needs the solver), then a clean state."""
@@ -140,7 +170,8 @@ class PPCWrapper(PlanWrapper):
             else {"source": type(self.velocity).__name__}
         return {**super().config(), "mode": self.mode, "ppc": json_safe(asdict(self.ppc.config)),
                 "velocity": vcfg, "jacobian": self.jacobian_fn is not None, "use_accel": self.use_accel,
-                "sim_velocity_gate": self.sim_velocity_gate, "latency_lead": self.latency_lead}
+                "sim_velocity_gate": self.sim_velocity_gate, "latency_lead": self.latency_lead,
+                "reachability": self.reach_fn is not None}
 
     def _reset_state(self, seed: int | None) -> None:
         super()._reset_state(seed)
@@ -163,6 +194,12 @@ class PPCWrapper(PlanWrapper):
             t0 = time.perf_counter()
             J = np.asarray(self.jacobian_fn(obs.qpos_rad), dtype=float)
             jac_s = time.perf_counter() - t0
+        rows = None
+        reach_s = 0.0
+        if self.reach_fn is not None:
+            t0 = time.perf_counter()
+            rows = self.reach_fn(obs.qpos_rad)
+            reach_s = time.perf_counter() - t0
         est = self._est
         accel = est.accel if (self.use_accel and est.accel is not None) else None
         t0 = time.perf_counter()
@@ -170,12 +207,13 @@ class PPCWrapper(PlanWrapper):
             rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
             obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
             jacobian=J, v_var=float(est.var), holding=obs.holding,
-            lead_steps=float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0)
+            lead_steps=float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0, reach_rows=rows)
         overhead = time.perf_counter() - t0
         trace = json_safe(asdict(self.ppc.trace[-1]))
         extra = {
             "overhead_s": overhead,
             "jacobian_s": jac_s,
+            "reach_s": reach_s,
             "padded_rows": max(0, T - live.shape[0]),
             "v": json_safe(est.v),
             "v_var": float(est.var),

@@ -156,13 +156,13 @@ def test_identity_is_bit_for_bit_and_records_the_reason():
 
 
 def test_public_signature_has_only_the_users_arguments():
-    """SPEC §1: correct(chunk, v, *, mode, accel, dp, tcp, jacobian, config); no ignored q,
-    no wrapper plumbing; mode is a Literal."""
+    """SPEC §1: correct(chunk, v, *, mode, accel, dp, tcp, jacobian, reach_rows, config)
+    (reach_rows: issue 9); no ignored q, no wrapper plumbing; mode is a Literal."""
     import inspect
     import typing
 
     sig = inspect.signature(correct)
-    assert list(sig.parameters) == ["chunk", "v", "mode", "accel", "dp", "tcp", "jacobian", "config"]
+    assert list(sig.parameters) == ["chunk", "v", "mode", "accel", "dp", "tcp", "jacobian", "reach_rows", "config"]
     assert all(sig.parameters[k].kind is inspect.Parameter.KEYWORD_ONLY for k in list(sig.parameters)[2:])
     hints = typing.get_type_hints(correct)
     assert typing.get_args(hints["mode"]) == ("closed", "qp", "auto")

@@ -156,6 +156,14 @@ def _jacobian(rng, nj=6):
     return rng.normal(0.0, 0.3, (3, nj))
 
 
+def reach_rows_around(rng, tcp, m=None, slack=(0.005, 0.1)):
+    """Random waypoint rows ``A p <= b`` (unit normals) that ``tcp`` meets with 5-100 mm to spare."""
+    m = int(rng.integers(1, 9)) if m is None else m
+    A = rng.normal(0.0, 1.0, (m, 3))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    return A, A @ tcp + rng.uniform(*slack, m)
+
+
 @settings(max_examples=100, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), constant=st.booleans())
 def test_constraint_rows_equal_margins_on_the_warped_chunk(seed, n, constant):
@@ -168,15 +176,19 @@ def test_constraint_rows_equal_margins_on_the_warped_chunk(seed, n, constant):
     tcp = rng.uniform(-0.3, 0.3, 3)
     J = _jacobian(rng)
     jp = pinv_position_jacobian(J)
+    reach = reach_rows_around(rng, tcp)
     alpha_ref = rng.uniform(1.0, 3.0)
-    prob = build_problem(xyz, dp, v, None, n, cfg, ALL, alpha_ref=alpha_ref, tcp=tcp, jacobian_pinv=jp)
+    prob = build_problem(xyz, dp, v, None, n, cfg, ALL, alpha_ref=alpha_ref, tcp=tcp, jacobian_pinv=jp,
+                         reach_rows=reach)
     # Any x evaluated at s = s_ref (alpha = alpha_ref): rows exact for every chunk.
     deltas = rng.normal(0.0, 0.004, (n, 3))
     x = prob.encode(alpha_ref, deltas)
     steps = warp_xyz(xyz, alpha_ref, n) + deltas
     Ax = prob.qp.A @ x
     labels = np.array(prob.qp.row_labels)
-    margins = constraint_margins(steps, tcp, jp, cfg, ("vmax", "workspace", "joint_velocity"))
+    margins = constraint_margins(steps, tcp, jp, cfg, ("vmax", "workspace", "joint_velocity", "reachability"),
+                                 reach_rows=reach)
+    assert len(margins) == 4
     for name, m in margins.items():
         rows = labels == name
         row_margin = max((Ax[rows] - prob.qp.u[rows]).max(), (prob.qp.l[rows] - Ax[rows]).max())
@@ -193,7 +205,8 @@ def test_constraint_rows_equal_margins_on_the_warped_chunk(seed, n, constant):
     if np.array_equal(np.floor(alpha2 * k), np.floor(alpha_ref * k)) and not constant:
         x2 = prob.encode(alpha2, deltas)
         steps2 = warp_xyz(xyz, alpha2, n) + deltas
-        m2 = constraint_margins(steps2, tcp, jp, cfg, ("vmax", "workspace", "joint_velocity"))
+        m2 = constraint_margins(steps2, tcp, jp, cfg, ("vmax", "workspace", "joint_velocity", "reachability"),
+                                reach_rows=reach)
         Ax2 = prob.qp.A @ x2
         for name, m in m2.items():
             rows = labels == name
@@ -235,12 +248,31 @@ def test_projection_meets_every_box_constraint(seed, n):
     steps = rng.normal(0.0, 0.05, (n, 3))
     tcp = rng.uniform(-0.35, 0.35, 3) * [1, 1, 0] + [0, 0, rng.uniform(0.0, 0.3)]
     jp = pinv_position_jacobian(_jacobian(rng))
-    out = project_steps(steps, tcp, jp, cfg, ALL)
-    margins = constraint_margins(out, tcp, jp, cfg, ALL)
+    rows = reach_rows_around(rng, tcp, slack=(0.0, 0.1))    # tcp may sit on a row
+    out = project_steps(steps, tcp, jp, cfg, ALL, reach_rows=rows)
+    margins = constraint_margins(out, tcp, jp, cfg, ALL, reach_rows=rows)
+    assert set(margins) == {"vmax", "workspace", "joint_velocity", "reachability"}
     assert max(margins.values()) <= 1e-12
     # A feasible input is returned unchanged.
-    again = project_steps(out, tcp, jp, cfg, ALL)
+    again = project_steps(out, tcp, jp, cfg, ALL, reach_rows=rows)
     np.testing.assert_allclose(again, out, rtol=0, atol=1e-15)
+
+
+def test_projection_never_moves_further_out_of_reachability_rows():
+    """A TCP that already breaks a row: the projected steps never increase that row's
+    violation (the fallback cannot meet it: the reset is reported unsatisfiable)."""
+    cfg = PPCConfig()
+    tcp = np.array([0.1, 0.0, 0.1])
+    rows = (np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), np.array([0.05, 0.2]))   # x <= 0.05: broken by 5 cm
+    steps = np.tile([0.01, 0.02, 0.0], (5, 1))
+    out = project_steps(steps, tcp, None, cfg, ("vmax", "reachability"), reach_rows=rows)
+    way = tcp + np.cumsum(out, axis=0)
+    assert np.all(way[:, 0] <= 0.1 + 1e-15)                    # never further out in x
+    np.testing.assert_allclose(out, 0.0)                       # every step heads out in x: stopped
+    inward = project_steps(-steps, tcp, None, cfg, ("vmax", "reachability"), reach_rows=rows)
+    np.testing.assert_array_equal(inward, -steps)              # steps back inside are kept
+    assert constraint_margins(out, tcp, None, cfg, ("reachability",), reach_rows=rows)["reachability"] == \
+        pytest.approx(0.05)
 
 
 def test_projection_from_outside_the_workspace_heads_back_at_vmax():

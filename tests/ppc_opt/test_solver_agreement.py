@@ -79,7 +79,11 @@ def test_no_active_constraint_every_backend_equals_the_closed_form(backend):
 
 
 def constrained_case(rng):
-    """A problem where vmax, workspace and/or joint_velocity bind."""
+    """A problem where vmax, workspace, joint_velocity and/or reachability bind.
+
+    Reachability: 1-8 random unit-normal waypoint rows that the TCP meets with 5-100 mm to
+    spare (a convex region around it, as an inner polytope of a robot's reachable set is).
+    """
     n = int(rng.integers(2, 11))
     cfg = PPCConfig(T=16, K=2, H_eff=n, qdot_max_radps=(float(rng.uniform(0.3, 3.14)),) * 6,
                     constraints=CONSTRAINT_NAMES, solver_time_limit_s=TEST_TIME_LIMIT_S)
@@ -90,7 +94,11 @@ def constrained_case(rng):
     tcp = rng.uniform([-0.38, -0.38, 0.02], [0.38, 0.38, 0.28])
     J = rng.normal(0.0, 0.3, (3, 6))
     chunk = _chunk(rng, 16, dp, float(rng.choice([0.0, 0.004])))
-    return cfg, chunk, dp, v, a, tcp, J
+    m = int(rng.integers(1, 9))
+    A = rng.normal(0.0, 1.0, (m, 3))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    rows = (A, A @ tcp + rng.uniform(0.005, 0.1, m))
+    return cfg, chunk, dp, v, a, tcp, J, rows
 
 
 @pytest.mark.parametrize("backend", QP_ONLY)
@@ -103,10 +111,10 @@ def test_active_constraints_agree_with_cvxpy(backend):
     rng = np.random.default_rng(7)
     compared = 0
     while compared < 60:
-        cfg, chunk, dp, v, a, tcp, J = constrained_case(rng)
+        cfg, chunk, dp, v, a, tcp, J, rows = constrained_case(rng)
         cf = solve_closed(dp, v, a, cfg)
         prob = build_problem(chunk[:16, :3], dp, v, a, cf.n, cfg, CONSTRAINT_NAMES, alpha_ref=cf.alpha,
-                             tcp=tcp, jacobian_pinv=pinv_position_jacobian(J))
+                             tcp=tcp, jacobian_pinv=pinv_position_jacobian(J), reach_rows=rows)
         s_ref = ref.solve(prob.qp, time_limit_s=None)
         s = solver.solve(prob.qp, time_limit_s=None)
         assert s_ref.status == "solved", ("reference", s_ref.status, s_ref.extras)
@@ -126,10 +134,10 @@ def test_active_constraints_agree_with_cvxpy(backend):
 @given(seed=st.integers(0, 2**32 - 1))
 def test_every_returned_chunk_satisfies_every_enabled_constraint(backend, seed):
     rng = np.random.default_rng(seed)
-    cfg, chunk, dp, v, a, tcp, J = constrained_case(rng)
+    cfg, chunk, dp, v, a, tcp, J, rows = constrained_case(rng)
     cfg = PPCConfig(**{**cfg.__dict__, "backend": backend})
     for mode in ("qp", "auto"):
-        c = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode=mode, config=cfg)
+        c = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, reach_rows=rows, mode=mode, config=cfg)
         # Every backend solves these feasible QPs: a fallback (the safe answer to a solver
         # failure) is a failure here, not a pass. Measured: 0 fallbacks and 0 projections
         # in 300 seeds x 2 modes per backend; "projected" (the QP's chunk re-checked at its
@@ -139,8 +147,8 @@ def test_every_returned_chunk_satisfies_every_enabled_constraint(backend, seed):
             assert c.solver_status == "solved", c.solver_status
         else:
             assert mode == "auto" and c.mode_used == "closed", (mode, c.mode_used)
-        viol = check_constraints(c.chunk[:, :3], tcp, J, cfg, CONSTRAINT_NAMES, alpha=c.alpha)
-        assert max(viol.values()) <= FEAS_TOL, viol
+        viol = check_constraints(c.chunk[:, :3], tcp, J, cfg, CONSTRAINT_NAMES, alpha=c.alpha, reach_rows=rows)
+        assert "reachability" in viol and max(viol.values()) <= FEAS_TOL, viol
         assert c.enabled_constraints == CONSTRAINT_NAMES
         if backend == "cvxpy":
             # The conic reference imposes the exact 2-norm speed bound (SPEC §5), and the
@@ -196,16 +204,16 @@ def test_qp_cost_is_never_above_the_safe_fallback(seed):
     from ppc_opt.problem import evaluate_cost
 
     rng = np.random.default_rng(seed)
-    cfg, chunk, dp, v, a, tcp, J = constrained_case(rng)
+    cfg, chunk, dp, v, a, tcp, J, rows = constrained_case(rng)
     chunk[:, :3] = dp                                        # constant chunk
-    qp = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=cfg)
+    qp = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, reach_rows=rows, mode="qp", config=cfg)
     if "osqp" not in BACKENDS:
         pytest.fail("this test reaches the fallback through OSQP's time limit; osqp is not installed")
     # The safe fallback, reached the way a real-time caller meets it: OSQP reads its clock
     # every ADMM iteration, so at 1e-9 s it stops without a solution ("time_limit").
     # (DAQP would keep a converged solution and only flag the overrun.)
     fb_cfg = PPCConfig(**{**cfg.__dict__, "backend": "osqp", "solver_time_limit_s": 1e-9})
-    fb = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, mode="qp", config=fb_cfg)
+    fb = correct(chunk, v, accel=a, dp=dp, tcp=tcp, jacobian=J, reach_rows=rows, mode="qp", config=fb_cfg)
     assert fb.mode_used == "fallback" and fb.solver_status == "time_limit", fb.fallback_reason
     assume(qp.k_exec == fb.k_exec)                           # different windows: costs not comparable
     lam = cfg.lam

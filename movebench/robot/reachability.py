@@ -1,0 +1,224 @@
+"""xArm6 reachability at a held TCP orientation as linear rows on TCP waypoints (issue 9 §1).
+
+The model (docs/derivation.md "Reachability"): with the TCP orientation held at ``R0``
+(what :meth:`XArm6Kinematics.check_reachable`, the referee, holds), the joint-6 axis is
+the tool axis and the joint-5 origin lies on a circle of radius ``a`` (0.076 m) around
+it, at a fixed point ``p + R0 c`` of the TCP frame (0.267 m up the tool axis). The
+distance from the shoulder (joint-2 origin, which joint 1 does not move) to the joint-5
+origin depends on joint 3 only; its largest value over joint 3's range is ``d_max``
+(0.6406 m, at q3 = -2.71 rad, well inside the limits). So a TCP position ``p`` is
+reachable from the outer shell's point of view iff some point of that circle lies
+within ``d_max`` of the shoulder. Measured against the referee's IK (1 mm tolerance,
+tool down, marching outward 1 mm per waypoint): the model's boundary
+``rho = a + sqrt(d_max^2 - z^2)`` agrees within 1 mm at every height 0..0.3 m, yaw and
+azimuth tried.
+
+The rows: fixing the circle point at the one nearest the shoulder *now* gives a ball
+that lies inside the reachable set (one point of the circle within ``d_max``
+suffices)::
+
+    |p + k - s| <= d_max,   k = R0 c + a * (unit of the circle's offset towards s)
+
+and the rows are the tangent planes of that ball, shrunk so that the polytope they
+bound lies inside the ball (minus ``margin_m``) for every direction within
+``CAP_DEG`` of the current one (seen from the ball's centre): a fan of
+``len(FAN)`` planes. Guarantee (tests/movebench/robot/test_reachability.py): every
+``p`` that meets the rows and lies in that cap satisfies the model with ``margin_m``
+to spare. Directions outside the cap (a chunk that travels more than ~0.4 m sideways)
+are not covered: at 0.64 m from the centre the cap is 0.37 m wide each side.
+
+Per reset: one forward kinematics and a (F, 3) rotation of the fan (~20 us).
+The inner hole (q3 at its upper limit: ``|s - j5| >= 0.092 m``) and the other joint
+limits are not rows: no executed chunk in the survey failed for them
+(benchmarks/reachability_survey.py).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from movebench.robot.kinematics import XArm6Kinematics
+
+#: Half-angle of the cap of directions the fan covers (deg, seen from the ball centre).
+CAP_DEG = 30.0
+#: Rings of the fan: (polar angle deg, planes on the ring).
+_RINGS = ((0.0, 1), (10.0, 6), (20.0, 12), (30.0, 16))
+#: Default distance kept from the modelled shell (m): the IK referee converges slowly at
+#: full stretch; 5 mm covers it (docs/derivation.md).
+MARGIN_M = 0.005
+
+
+def _fan() -> np.ndarray:
+    """Unit normals of the fan around +z, (F, 3)."""
+    out = []
+    for polar, count in _RINGS:
+        th = math.radians(polar)
+        for i in range(count):
+            ph = 2.0 * math.pi * (i + 0.5 * (len(out) % 2)) / count
+            out.append((math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)))
+    return np.array(out)
+
+
+def _shrink(fan: np.ndarray, cap_deg: float) -> float:
+    """``f``: the polytope ``{fan x <= 1}`` reaches at most ``f`` along any direction in the cap.
+
+    Dense sampling of the cap (polar step 0.25 deg, azimuth step 0.5 deg), then 0.1 % more.
+    """
+    th = np.radians(np.arange(0.0, cap_deg + 1e-9, 0.25))
+    ph = np.radians(np.arange(0.0, 360.0, 0.5))
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], axis=-1).reshape(-1, 3)
+    proj = d @ fan.T                                                # (N, F)
+    with np.errstate(divide="ignore"):
+        reach = np.where(proj > 1e-12, 1.0 / proj, np.inf).min(axis=1)
+    return float(reach.max()) * 1.001
+
+
+FAN = _fan()
+FAN.flags.writeable = False
+FAN_SHRINK = _shrink(FAN, CAP_DEG)
+
+
+class ReachabilityRows:
+    """Builds the reachability rows ``A p <= b`` of one reset from the joint state.
+
+    Parameters
+    ----------
+    kin : XArm6Kinematics
+        The Pinocchio model (its ``data`` workspace is used; not thread-safe).
+    margin_m : float
+        Distance kept inside the modelled shell (m).
+    """
+
+    def __init__(self, kin: XArm6Kinematics, margin_m: float = MARGIN_M) -> None:
+        if not (math.isfinite(margin_m) and margin_m >= 0.0):
+            raise ValueError(f"margin_m must be a distance >= 0 in m, got {margin_m}")
+        self.kin = kin
+        self.margin_m = float(margin_m)
+        model, data = kin.model, kin.data
+        q = pin.neutral(model)
+        pin.forwardKinematics(model, data, q)
+        #: Shoulder: the joint-2 origin (on joint 1's axis, so fixed in the world), m.
+        self.shoulder_m = data.oMi[2].translation.copy()
+        self.d_max_m, self.d_min_m = self._shoulder_wrist_range(kin)
+        # The joint-5 circle in the TCP frame (independent of q: the TCP is rigid on link 6).
+        M = pin.updateFramePlacement(model, data, kin.tcp_id)
+        Rt = M.rotation.T
+        j5 = Rt @ (data.oMi[5].translation - M.translation)
+        j6 = Rt @ (data.oMi[6].translation - M.translation)
+        axis = Rt @ data.oMi[6].rotation[:, 2]
+        along = float((j5 - j6) @ axis)
+        self.circle_centre_tcp_m = j6 + along * axis
+        perp = j5 - self.circle_centre_tcp_m
+        self.circle_radius_m = float(np.linalg.norm(perp))
+        self.circle_axis_tcp = axis
+        self._radius = self.d_max_m - self.margin_m
+        self._tcp_id = kin.tcp_id
+        self._s = tuple(self.shoulder_m.tolist())
+
+    @staticmethod
+    def _shoulder_wrist_range(kin: XArm6Kinematics) -> tuple[float, float]:
+        """Largest / smallest joint-2 -> joint-5 distance over joint 3's range (m)."""
+        model, data = kin.model, kin.data
+        lo, hi = float(kin.q_lower[2]), float(kin.q_upper[2])
+
+        def dist(q3: float) -> float:
+            q = np.zeros(6)
+            q[2] = q3
+            pin.forwardKinematics(model, data, q)
+            return float(np.linalg.norm(data.oMi[5].translation - data.oMi[2].translation))
+
+        grid = np.linspace(lo, hi, 721)
+        d = np.array([dist(x) for x in grid])
+        i = int(d.argmax())
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        for _ in range(60):                                     # golden section on the bracket
+            m1, m2 = a + 0.382 * (b - a), a + 0.618 * (b - a)
+            if dist(m1) < dist(m2):
+                a = m1
+            else:
+                b = m2
+        return max(dist(0.5 * (a + b)), float(d.max())), float(d.min())
+
+    def _pose(self, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = q0 if (type(q0) is np.ndarray and q0.shape == (6,) and q0.dtype == np.float64) else self.kin._q(q0)
+        kin = self.kin
+        pin.forwardKinematics(kin.model, kin.data, q)
+        M = pin.updateFramePlacement(kin.model, kin.data, self._tcp_id)
+        return M.translation, M.rotation
+
+    def ball(self, q0: np.ndarray) -> tuple[np.ndarray, float]:
+        """Centre (3,) m and radius (m) of the inner ball for TCP positions at ``q0``'s orientation."""
+        p, R = self._pose(q0)
+        return self._ball(p, R)
+
+    def _ball(self, p: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
+        # Plain floats: these are 3-vectors, and NumPy calls cost ~1 us each here.
+        (cx, cy, cz) = (R @ self.circle_centre_tcp_m).tolist()
+        (nx, ny, nz) = (R @ self.circle_axis_tcp).tolist()
+        px, py, pz = p.tolist()
+        sx, sy, sz = self._s
+        wx, wy, wz = sx - (px + cx), sy - (py + cy), sz - (pz + cz)
+        wn = wx * nx + wy * ny + wz * nz
+        wx, wy, wz = wx - wn * nx, wy - wn * ny, wz - wn * nz
+        nw = math.sqrt(wx * wx + wy * wy + wz * wz)
+        a = self.circle_radius_m
+        if nw > 1e-9:                      # the circle point nearest the shoulder
+            ox, oy, oz = wx * (a / nw), wy * (a / nw), wz * (a / nw)
+        else:                              # on the axis every circle point is as near
+            ox, oy, oz = (a * _any_perp(np.array([nx, ny, nz]))).tolist()
+        # ball centre s - k with k = R0 c + o (the circle point's offset from the TCP)
+        return np.array([sx - cx - ox, sy - cy - oy, sz - cz - oz]), self._radius
+
+    def rows(self, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (F, 3), b (F,))``: ``A p <= b`` for TCP positions ``p`` (m, world) at ``q0``'s orientation.
+
+        The fan is centred on the current TCP's direction from the ball centre.
+        """
+        p, R = self._pose(q0)
+        c, r = self._ball(p, R)
+        d = p - c
+        nd = math.sqrt(float(d @ d))
+        A = FAN @ _frame(d / nd if nd > 1e-9 else np.array([1.0, 0.0, 0.0])).T
+        b = A @ c
+        b += r / FAN_SHRINK
+        return A, b
+
+    def margins(self, q0: np.ndarray, waypoints_m: np.ndarray) -> np.ndarray:
+        """Signed model margin per waypoint (m): ``> 0`` outside the modelled shell by that much.
+
+        The exact model (every point of the joint-5 circle), not the rows.
+        """
+        kin = self.kin
+        q = kin._q(q0)
+        pin.forwardKinematics(kin.model, kin.data, q)
+        R = pin.updateFramePlacement(kin.model, kin.data, self._tcp_id).rotation
+        W = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+        C = W + R @ self.circle_centre_tcp_m
+        n = R @ self.circle_axis_tcp
+        w = self.shoulder_m - C
+        wn = w @ n
+        wp = np.linalg.norm(w - wn[:, None] * n, axis=1)
+        h_min = np.sqrt((wp - self.circle_radius_m) ** 2 + wn * wn)
+        return h_min - self.d_max_m
+
+
+def _any_perp(n: np.ndarray) -> np.ndarray:
+    t = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    v = t - (t @ n) * n
+    return v / np.linalg.norm(v)
+
+
+def _frame(z: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit vector ``z`` (plain floats: no np.cross)."""
+    zx, zy, zz = z.tolist()
+    if abs(zx) < 0.9:                      # x = unit(e_x - zx z)
+        xx, xy, xz = 1.0 - zx * zx, -zx * zy, -zx * zz
+    else:                                  # x = unit(e_y - zy z)
+        xx, xy, xz = -zy * zx, 1.0 - zy * zy, -zy * zz
+    m = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / m, xy / m, xz / m
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
