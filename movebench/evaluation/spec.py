@@ -44,6 +44,9 @@ class SpecError(ValueError):
         self.field = field
         self.message = message
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # crosses process boundaries (worker start-up)
+        return (SpecError, (self.field, self.message))
+
 
 @dataclass(frozen=True)
 class EvalSpec:

@@ -102,3 +102,14 @@ def test_a_bad_flag_of_any_subcommand_ends_in_one_line_naming_it(tmp_path, argv,
     text = str(exc.value.code)
     assert text.startswith(message) and "\n" not in text
     assert not out.exists()
+
+
+def test_spec_error_survives_pickling():
+    """Worker processes send it back to the driver (a worker that cannot load the policy)."""
+    import pickle
+
+    from movebench.evaluation.spec import SpecError
+
+    err = pickle.loads(pickle.dumps(SpecError("delay_steps", "expected an int >= 0 (env steps), got -1")))
+    assert (err.field, err.message, str(err)) == ("delay_steps", "expected an int >= 0 (env steps), got -1",
+                                                  "delay_steps: expected an int >= 0 (env steps), got -1")

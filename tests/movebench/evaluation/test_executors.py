@@ -233,9 +233,10 @@ def test_a_killed_worker_process_is_replaced_and_the_run_completes(tmp_path, cap
 
 
 def test_a_worker_process_that_cannot_start_stops_the_run_naming_the_cause(tmp_path):
-    spec = EvalSpec(policy="bc:/nonexistent/checkpoint", envs=("MoveBench-Static-v1",), trials=1,
-                    wrappers=("open_loop",))
-    with pytest.raises(ExecutorError, match="a worker process failed to start: .*nonexistent"):
+    empty = tmp_path / "no_checkpoint_here"  # a folder (the spec checks that) without a policy in it
+    empty.mkdir()
+    spec = EvalSpec(policy=f"bc:{empty}", envs=("MoveBench-Static-v1",), trials=1, wrappers=("open_loop",))
+    with pytest.raises(ExecutorError, match="a worker process failed to start: .*no_checkpoint_here.*policy.json"):
         list(ProcessExecutor(2).run(spec, spec.keys("open_loop")))  # one key: one process
 
 
