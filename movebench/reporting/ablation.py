@@ -343,6 +343,19 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
     return fig
 
 
+def sources_markdown(variants: Sequence[VariantResults]) -> str:
+    """A "Sources" section: each variant's results files, episodes and code version (git commit)."""
+    rows = []
+    for v in variants:
+        for src in v.sources:
+            code = src.get("code") or {}
+            commit = (code.get("git_commit") or "-")[:10] + (" (+diff)" if code.get("git_diff_sha256") else "")
+            rows.append([v.name, f"`{Path(src['file']).parent.name}/{Path(src['file']).name}`", str(src["policy"]),
+                         str(src["episodes"]), f"`{commit}`"])
+    return "## Sources\n\n" + (_md_table(["Variant", "File", "Policy", "Episodes", "Git commit"], rows)
+                                if rows else "_no results files_") + "\n"
+
+
 def write_ablation_report(variants: Sequence[VariantResults], out_dir: str | Path, *,
                           reference: str = REFERENCE_VARIANT) -> tuple[dict[str, Any], str]:
     """Write ``report.json``, ``report.md`` and the plot into ``out_dir``; return (report, Markdown)."""
@@ -350,7 +363,7 @@ def write_ablation_report(variants: Sequence[VariantResults], out_dir: str | Pat
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(rep, indent=1, sort_keys=True, allow_nan=False) + "\n")
-    md = render_ablation_markdown(rep)
+    md = render_ablation_markdown(rep) + "\n" + sources_markdown(variants)
     if rep["rows"]:
         fig = ablation_figure(rep)
         fig.savefig(out / PLOT_NAME, dpi=120)

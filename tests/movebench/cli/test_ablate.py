@@ -70,6 +70,7 @@ def test_a_tiny_study_writes_a_folder_per_variant_resumes_and_reports_its_record
     assert {v: (p.read_bytes(), p.stat().st_mtime_ns) for v, (p, _) in files.items()} == before
     md = capsys.readouterr().out
     assert md == (out / "report.md").read_text()
+    assert "| only_vmax | `only_vmax/scripted__ppc_qp.jsonl` | scripted | 2 | `" in md  # the Sources table
 
     # The report's numbers, recomputed from the records by hand.
     rep = json.loads((out / "report.json").read_text())
