@@ -403,3 +403,90 @@ def test_alpha_and_window_are_a_consistent_pair_in_every_mode(seed, mode, near_f
     viol = check_constraints(c.chunk[:, :3], tcp, None, PPCConfig(), c.enabled_constraints, alpha=c.alpha)
     if mode != "closed":
         assert max(viol.values()) <= FEAS_TOL
+
+
+# ---------------------------------------------------------------------------
+# Reachability rows (issue 9): A p_j <= b on every executed TCP waypoint
+
+
+def _reach_case():
+    """A chunk heading +x at 1 cm/step from x = 0 with the target moving +x too; a row x <= 0.04 m."""
+    chunk = policy_chunk(0)
+    chunk[:, :3] = [0.01, 0.0, 0.0]
+    v = np.array([0.003, 0.001, 0.0])
+    tcp = np.array([0.0, 0.0, 0.1])
+    rows = (np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), np.array([0.04, 0.5]))
+    return chunk, v, tcp, rows
+
+
+def _waypoints(c, tcp):
+    return tcp + np.cumsum(c.chunk[:, :3], axis=0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_auto_solves_the_qp_when_the_closed_form_breaks_reachability(backend):
+    chunk, v, tcp, rows = _reach_case()
+    cfg = PPCConfig(backend=backend, solver_time_limit_s=5.0)
+    closed = correct(chunk, v, mode="closed", tcp=tcp, reach_rows=rows, config=cfg)
+    assert _waypoints(closed, tcp)[:, 0].max() > 0.1                   # the closed form runs through x = 0.04
+    assert "reachability" not in closed.enabled_constraints            # closed mode reports none
+    # Without rows auto keeps the closed form (nothing else binds here) ...
+    free = correct(chunk, v, mode="auto", tcp=tcp, config=cfg)
+    assert free.mode_used == "closed" and "reachability" not in free.enabled_constraints
+    # ... with them it solves the QP and equals mode="qp".
+    auto = correct(chunk, v, mode="auto", tcp=tcp, reach_rows=rows, config=cfg)
+    qp = correct(chunk, v, mode="qp", tcp=tcp, reach_rows=rows, config=cfg)
+    assert auto.mode_used == "qp" and auto.solver_status == "solved", auto.fallback_reason
+    assert auto.status in ("ok", "projected") and "reachability" in auto.active_constraints
+    assert auto.enabled_constraints == ("pace_floor", "chunk_budget", "vmax", "workspace", "reachability")
+    np.testing.assert_allclose(auto.chunk[:, :3], qp.chunk[:, :3], rtol=0, atol=1e-7)
+    way = _waypoints(auto, tcp)
+    assert way[:, 0].max() <= 0.04 + FEAS_TOL
+    assert way[:, 0].max() == pytest.approx(0.04, abs=1e-7)           # it goes as far as the row allows
+    assert check_constraints(auto.chunk[:, :3], tcp, None, cfg, ("reachability",),
+                             reach_rows=rows) == {"reachability": pytest.approx(0.0, abs=FEAS_TOL)}
+
+
+def test_auto_keeps_the_closed_form_when_it_meets_the_rows():
+    chunk, v, tcp, rows = _reach_case()
+    far = (rows[0], np.array([1.0, 0.5]))                              # x <= 1 m: never reached
+    auto = correct(chunk, v, mode="auto", tcp=tcp, reach_rows=far)
+    closed = correct(chunk, v, mode="closed", tcp=tcp)
+    assert auto.mode_used == "closed" and "reachability" in auto.enabled_constraints
+    assert "reachability" not in auto.active_constraints
+    np.testing.assert_array_equal(auto.chunk, closed.chunk)
+
+
+def test_unsatisfiable_reachability_returns_the_least_unsafe_chunk():
+    """The TCP already 10 cm past a row: no chunk meets it; the answer says so and never
+    moves further out (the fallback's projection)."""
+    chunk, v, tcp, rows = _reach_case()
+    rows = (rows[0], np.array([-0.1, 0.5]))                           # x <= -0.1 m, TCP at x = 0
+    for mode in ("qp", "auto"):
+        c = correct(chunk, v, mode=mode, tcp=tcp, reach_rows=rows)
+        assert c.status == "unsatisfiable", (mode, c.status)
+        assert "reachability" in c.fallback_reason
+        assert _waypoints(c, tcp)[:, 0].max() <= tcp[0] + 1e-12
+    # A static target with an input chunk that breaks the rows: the same answer.
+    s = correct(chunk, np.zeros(3), mode="qp", tcp=tcp, reach_rows=rows)
+    assert s.status == "unsatisfiable" and s.fallback_reason.startswith("input chunk violates reachability")
+
+
+def test_empty_reach_rows_enable_the_constraint_with_nothing_to_enforce():
+    chunk, v, tcp, _ = _reach_case()
+    c = correct(chunk, v, mode="auto", tcp=tcp, reach_rows=(np.zeros((0, 3)), np.zeros(0)))
+    ref = correct(chunk, v, mode="auto", tcp=tcp)
+    assert "reachability" in c.enabled_constraints and c.mode_used == "closed"
+    np.testing.assert_array_equal(c.chunk, ref.chunk)
+
+
+def test_ppc_wrapper_passes_reach_rows_every_reset():
+    chunk, v, tcp, rows = _reach_case()
+    ppc = ppc_opt.PPC(PPCConfig(), mode="auto")
+    ppc.observe_tcp(tcp)
+    out = ppc.correct(chunk, v, tcp=tcp, reach_rows=rows)
+    assert out.mode_used == "qp" and "reachability" in out.active_constraints
+    assert _waypoints(out, tcp)[:, 0].max() <= 0.04 + FEAS_TOL
+    # The grasp-gate path (qp/auto: the bare chunk unless it breaks a constraint) too.
+    gated = ppc.correct(chunk, v, tcp=tcp, reach_rows=rows, obj_pos=tcp + [0.0, 0.0, 0.01])
+    assert gated.bypass_reason is not None and _waypoints(gated, tcp)[:, 0].max() <= 0.04 + FEAS_TOL

@@ -70,6 +70,12 @@ BAD_CALLS = [
     ("config.backend", dict(config=PPCConfig(backend=""))),
     ("tcp", dict(config=PPCConfig(constraints=("workspace",)), mode="qp")),            # data missing
     ("jacobian", dict(config=PPCConfig(constraints=("joint_velocity",)), mode="auto")),
+    ("reach_rows", dict(config=PPCConfig(constraints=("reachability",)), tcp=np.zeros(3), mode="qp")),
+    ("reach_rows", dict(reach_rows=(np.zeros((2, 3)), np.zeros(3)), tcp=np.zeros(3))),    # b length != rows
+    ("reach_rows", dict(reach_rows=(np.zeros((2, 2)), np.zeros(2)), tcp=np.zeros(3))),    # not 3 columns
+    ("reach_rows", dict(reach_rows=np.zeros((2, 3)), tcp=np.zeros(3))),                   # not a pair
+    ("reach_rows", dict(reach_rows=(np.full((1, 3), np.nan), np.zeros(1)), tcp=np.zeros(3))),
+    ("tcp", dict(reach_rows=(np.zeros((1, 3)), np.zeros(1)), mode="qp")),                 # rows need the start
 ]
 
 

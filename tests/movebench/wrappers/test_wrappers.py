@@ -107,7 +107,9 @@ def test_unknown_wrapper_name():
 @pytest.mark.parametrize("d", [0, 2])
 def test_ppc_on_static_target_is_the_open_loop_baseline_bit_for_bit(mode, d):
     bare, _ = rollout(OpenLoopWrapper(LinePolicy(), delay_steps=d), PointWorld())
-    w = PPCWrapper(LinePolicy(), oracle(), mode=mode, delay_steps=d)
+    # The point world's joint state is a placeholder (zeros), not the arm behind its TCP, so
+    # rows built from it say nothing about this TCP: reachability is tested in ArmPointWorld.
+    w = PPCWrapper(LinePolicy(), oracle(), mode=mode, delay_steps=d, reachability=False)
     ppc, _ = rollout(w, PointWorld())
     assert np.array_equal(bare, ppc)
     tr = w.diagnostics()["ppc_trace"]
@@ -183,6 +185,79 @@ def test_ppc_joint_velocity_constraint_uses_the_pinocchio_jacobian():
     resets = w.diagnostics()["resets"]
     assert any("joint_velocity" in r["active_constraints"] for r in resets)
     assert all(r["jacobian_s"] > 0.0 for r in resets)
+
+
+class ArmPointWorld(PointWorld):
+    """The point world with the xArm6 behind the TCP: every step the arm follows the
+    commanded TCP by IK at the held (tool-down) orientation, as far as it reaches, and the
+    snapshot's joint state is the arm's."""
+
+    def __init__(self, kin, q0, **kw) -> None:
+        tcp0, self.R = kin.fk_tcp(q0)
+        super().__init__(tcp0=tcp0, qpos=q0, **kw)
+        self.kin = kin
+
+    def step(self, t, action) -> None:
+        super().step(t, action)
+        r = self.kin.ik_pose(self.tcp, self.R, self.qpos, max_iter=100)
+        self.qpos = r.q
+        self.tcp = self.kin.fk_tcp(r.q)[0]
+
+
+def _unreachable_chunks(w, kin, world, steps):
+    """Roll out like movebench.evaluation.episode and count executed chunks the referee's IK rejects."""
+    w.reset(0)
+    bad = chunks = 0
+    seg: list = []
+    q = tcp = last = None
+    for t in range(steps):
+        snap = world.snapshot(t)
+        a = w.act(snap)
+        if w.last_reset_tick != last:
+            if seg:
+                chunks += 1
+                bad += not kin.check_reachable(q, tcp + np.cumsum(np.array(seg)[:, :3], axis=0)).ok
+            seg, q, tcp, last = [], snap.qpos_rad.copy(), snap.tcp_pos_m.copy(), w.last_reset_tick
+        seg.append(a)
+        world.step(t, a)
+    return bad, chunks
+
+
+@pytest.mark.parametrize("mode", ["qp", "auto"])
+def test_ppc_reachability_rows_keep_the_executed_chunks_reachable(mode):
+    """An object running out of the arm's reach (+x at 4 mm/step from 0.6 m from the base):
+    without the rows PPC chases it past the reach shell and the referee (Pinocchio IK, as
+    ChunkChecker) rejects executed chunks; with them (the default in qp/auto) none."""
+    kin = XArm6Kinematics()
+    q_rest = np.asarray(REST_QPOS, dtype=float)[:6]
+    _, R = kin.fk_tcp(q_rest)
+    q0 = kin.ik_pose(np.array([-0.05, 0.0, 0.1]), R, q_rest, max_iter=200).q   # 0.565 m from the base
+    runs = {}
+    for reach in (False, True):
+        w = PPCWrapper(LinePolicy(speed=0.02), oracle(), mode=mode, jacobian_fn=kin.jacobian_pos, delay_steps=0,
+                       reachability=reach)
+        world = ArmPointWorld(kin, q0, v_obj=(0.004, 0.0, 0.0), obj0=(0.0, 0.0, 0.1))
+        runs[reach] = _unreachable_chunks(w, kin, world, 80), w
+    (bad_off, n_off), _ = runs[False]
+    (bad_on, n_on), w_on = runs[True]
+    assert bad_off >= 3 and n_off >= 5                                   # the chase leaves the reach
+    assert bad_on == 0 and n_on >= 5
+    resets = w_on.diagnostics()["resets"]
+    assert any("reachability" in r["active_constraints"] for r in resets)
+    assert all(r["reach_s"] > 0.0 for r in resets)
+    assert w_on.config()["reachability"] is True and runs[False][1].config()["reachability"] is False
+
+
+def test_ppc_closed_mode_builds_no_reachability_rows():
+    w = PPCWrapper(LinePolicy(), oracle(), mode="closed")
+    assert w.reach_fn is None
+    explicit = PPCWrapper(LinePolicy(), oracle(), mode="qp", config=PPCConfig(constraints=("vmax",)))
+    assert explicit.reach_fn is None                                     # not enabled: not built
+    calls = []
+    custom = PPCWrapper(LinePolicy(), oracle(), mode="auto",
+                        reachability=lambda q: calls.append(q) or (np.zeros((0, 3)), np.zeros(0)))
+    rollout(custom, PointWorld(v_obj=(0.002, 0.0, 0.0)), steps=30)
+    assert len(calls) == custom.diagnostics()["chunk_resets"]            # a callable is called every reset
 
 
 def test_ppc_with_a_tracker_feeds_its_variance():

@@ -1,0 +1,130 @@
+"""The xArm6 reachability rows against the Pinocchio IK referee (issue 9 §1).
+
+What is guaranteed (movebench/robot/reachability.py): a TCP position that meets the rows
+and lies within ``CAP_DEG`` of the current direction (seen from the inner ball's centre)
+lies inside the modelled reach solid with ``margin_m`` to spare; and the model's shell is
+where the referee's IK (ChunkChecker: held orientation, 1 mm) stops reaching.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from movebench.robot.agent import REST_ARM_QPOS
+from movebench.robot.kinematics import XArm6Kinematics
+from movebench.robot.reachability import CAP_DEG, FAN, MARGIN_M, ReachabilityRows
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return XArm6Kinematics()
+
+
+@pytest.fixture(scope="module")
+def reach(kin):
+    return ReachabilityRows(kin)
+
+
+def _tool_down_state(kin, p, yaw, q_seed):
+    """A joint state with the TCP at ``p`` pointing down, turned ``yaw`` about z."""
+    _, R0 = kin.fk_tcp(np.array(REST_ARM_QPOS))
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R0
+    r = kin.ik_pose(p, R, q_seed, max_iter=300)
+    assert r.success, (p, yaw, r.error_m)
+    return r.q
+
+
+def test_model_constants_are_the_xarm6s(reach):
+    np.testing.assert_allclose(reach.shoulder_m, [-0.615, 0.0, 0.267], atol=1e-9)
+    assert reach.d_max_m == pytest.approx(0.6406, abs=1e-4)           # joint-2 -> joint-5, stretched
+    assert reach.circle_radius_m == pytest.approx(0.076, abs=1e-9)    # joint-5 offset from the tool axis
+    np.testing.assert_allclose(reach.circle_centre_tcp_m, [0.0, 0.0, -0.267], atol=1e-9)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.2])
+@pytest.mark.parametrize("azimuth", [0.0, 0.8])
+@pytest.mark.parametrize("z", [0.02, 0.15, 0.28])
+def test_model_shell_is_where_the_referee_stops_reaching(kin, reach, yaw, azimuth, z):
+    """March outward 2 mm per waypoint from inside: the referee's IK (check_reachable, the
+    ChunkChecker's call) follows up to the model's shell and fails within 2 mm past it."""
+    base = np.array([-0.615, 0.0, 0.0])
+    d = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
+    q0 = _tool_down_state(kin, base + 0.45 * d + [0.0, 0.0, z], yaw, np.array(REST_ARM_QPOS))
+    p0 = kin.fk_tcp(q0)[0]
+    way = p0 + np.outer(np.arange(1, 200) * 0.002, d)
+    r = kin.check_reachable(q0, way)
+    assert r.first_failure is not None
+    m = reach.margins(q0, way)
+    assert m[r.first_failure] > 0.0                                   # fails only outside the model
+    assert m[r.first_failure] <= 0.002 + 1e-9                         # and right at its shell
+    assert np.all(m[: r.first_failure] <= 0.001)                      # everything before was followed
+
+
+def test_rows_lie_inside_the_model_within_the_cap(kin, reach):
+    """Sample TCP positions around states across the table: every one that meets the rows and
+    lies in the cap is inside the modelled reach solid by margin_m."""
+    rng = np.random.default_rng(0)
+    base = np.array([-0.615, 0.0, 0.0])
+    checked = 0
+    for _ in range(12):
+        az, z = rng.uniform(-1.0, 1.0), rng.uniform(0.02, 0.3)
+        rho = rng.uniform(0.35, 0.066 + math.sqrt(reach.d_max_m ** 2 - z * z))
+        p_start = base + [rho * math.cos(az), rho * math.sin(az), z]
+        q0 = _tool_down_state(kin, p_start, rng.uniform(-1.5, 1.5), np.array(REST_ARM_QPOS))
+        A, b = reach.rows(q0)
+        c, _ = reach.ball(q0)
+        p0 = kin.fk_tcp(q0)[0]
+        P = p0 + rng.uniform(-0.45, 0.45, (4000, 3))
+        inside = np.all(P @ A.T <= b, axis=1)
+        d = P - c
+        ang = np.degrees(np.arccos(np.clip((d @ (p0 - c)) / (np.linalg.norm(d, axis=1) * np.linalg.norm(p0 - c)),
+                                           -1.0, 1.0)))
+        sel = inside & (ang <= CAP_DEG)
+        assert sel.sum() > 100
+        assert reach.margins(q0, P[sel]).max() <= -MARGIN_M + 1e-9
+        checked += int(sel.sum())
+    assert checked > 3000
+    assert FAN.shape[1] == 3 and np.allclose(np.linalg.norm(FAN, axis=1), 1.0)
+
+
+def test_every_waypoint_the_referee_cannot_reach_breaks_a_row(kin, reach):
+    """Straight chunks from states near the shell, 1-3 cm per step, outward, sideways or inward: each
+    first waypoint the referee's IK fails at violates a row, and each path whose waypoints
+    all meet the rows is followed."""
+    rng = np.random.default_rng(1)
+    base = np.array([-0.615, 0.0, 0.0])
+    failures = followed = 0
+    for _ in range(60):
+        az, z = rng.uniform(-1.0, 1.0), rng.uniform(0.02, 0.28)
+        rho = 0.076 + math.sqrt(reach.d_max_m ** 2 - z * z) - rng.uniform(0.02, 0.12)
+        q0 = _tool_down_state(kin, base + [rho * math.cos(az), rho * math.sin(az), z], rng.uniform(-1.5, 1.5),
+                              np.array(REST_ARM_QPOS))
+        p0 = kin.fk_tcp(q0)[0]
+        A, b = reach.rows(q0)
+        out = np.array([math.cos(az), math.sin(az), 0.0])
+        step = rng.normal(0.0, 1.0, 3) * 0.5 + out * rng.choice([1.0, 0.3, -0.5])
+        step *= rng.uniform(0.01, 0.03) / np.linalg.norm(step)
+        way = p0 + np.outer(np.arange(1, 11), step)
+        meets = np.all(way @ A.T <= b, axis=1)
+        r = kin.check_reachable(q0, way)
+        if r.first_failure is not None:
+            failures += 1
+            assert not meets[r.first_failure], (r.first_failure, reach.margins(q0, way))
+        if meets.all():
+            followed += 1
+            assert r.ok
+    assert failures >= 10 and followed >= 10                          # both sides exercised
+
+
+def test_rows_cost_one_forward_kinematics(kin, reach):
+    A, b = reach.rows(np.array(REST_ARM_QPOS))
+    assert A.shape == (FAN.shape[0], 3) and b.shape == (FAN.shape[0],)
+    p0 = kin.fk_tcp(np.array(REST_ARM_QPOS))[0]
+    assert np.all(A @ p0 < b)                                          # the rest pose is well inside
+    with pytest.raises(ValueError, match="q must have shape"):
+        reach.rows(np.zeros(5))
+    with pytest.raises(ValueError, match="margin_m"):
+        ReachabilityRows(kin, margin_m=-0.001)
