@@ -371,11 +371,15 @@ def _correct(
         jacobian = check_jacobian(jacobian, cfg)
     if reach_rows is not None:
         reach_rows = check_reach_rows(reach_rows, tcp)
-    names = resolve_constraints(ctx, tcp, jacobian, reach_rows) if mode != "closed" else _CLAMPS
-    reach = reach_rows if "reachability" in names else None
+    reach = None
     if mode != "closed":
+        names = resolve_constraints(ctx, tcp, jacobian, reach_rows)
+        if reach_rows is not None and "reachability" in names:
+            reach = reach_rows
         if solver is None:                                       # PPC checked its own at construction
             solver = backend(cfg.backend)
+    else:
+        names = _CLAMPS
 
     if nv2 > ctx.vcap2:
         v = v * (ctx.vcap / math.sqrt(nv2))

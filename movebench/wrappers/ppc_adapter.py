@@ -143,6 +143,9 @@ class PPCWrapper(PlanWrapper):
             return reachability if wanted else None
         if not isinstance(reachability, bool):
             raise ValueError("reachability: expected a bool or a callable qpos (6,) -> (A (m, 3), b (m,))")
+        if not reachability and self.mode != "closed" and cons != "default" and "reachability" in cons:
+            raise ValueError("reachability: config.constraints enables 'reachability', which needs rows; "
+                             "pass reachability=True or a row builder")
         if not (reachability and wanted):
             return None
         kin = getattr(self.jacobian_fn, "__self__", None)
@@ -158,7 +161,17 @@ class PPCWrapper(PlanWrapper):
         # closed form leaves the box, so "auto" solves the QP as "qp" does.
         tcp = 0.5 * (np.asarray(cfg.workspace_lo_m) + np.asarray(cfg.workspace_hi_m))
         tcp[0] = cfg.workspace_hi_m[0] - 0.001
-        self.ppc.correct(chunk, np.array([0.0, 0.003, 0.0]), tcp=tcp)
+        # Empty rows: the reachability constraint (when this wrapper passes rows) is enabled
+        # with nothing to enforce; a robot's rows need its joint state, which comes per reset.
+        rows = (np.zeros((0, 3)), np.zeros(0)) if self.reach_fn is not None else None
+        # Likewise a well-conditioned stand-in Jacobian (0.3 m/rad on three joints) when the
+        # real one will come per reset: the warm-up's QP then has the resets' rows.
+        J = None
+        if self.jacobian_fn is not None:
+            k = min(3, len(cfg.qdot_max_radps))
+            J = np.zeros((3, len(cfg.qdot_max_radps)))
+            J[:, :k] = 0.3 * np.eye(3)[:, :k]
+        self.ppc.correct(chunk, np.array([0.0, 0.003, 0.0]), tcp=tcp, reach_rows=rows, jacobian=J)
         self.ppc.reset_episode()
 
     @property

@@ -253,6 +253,10 @@ def test_ppc_closed_mode_builds_no_reachability_rows():
     assert w.reach_fn is None
     explicit = PPCWrapper(LinePolicy(), oracle(), mode="qp", config=PPCConfig(constraints=("vmax",)))
     assert explicit.reach_fn is None                                     # not enabled: not built
+    enabled = PPCConfig(constraints=("vmax", "reachability"))
+    assert PPCWrapper(LinePolicy(), oracle(), mode="qp", config=enabled).reach_fn is not None
+    with pytest.raises(ValueError, match="reachability: config.constraints enables 'reachability'"):
+        PPCWrapper(LinePolicy(), oracle(), mode="qp", config=enabled, reachability=False)
     calls = []
     custom = PPCWrapper(LinePolicy(), oracle(), mode="auto",
                         reachability=lambda q: calls.append(q) or (np.zeros((0, 3)), np.zeros(0)))
