@@ -227,8 +227,9 @@ class EpisodeRecord:
 #:   wall time of the whole ``PPC.correct`` call (s);
 #: * ``policy_s`` -- a reset's policy-call compute time (s);
 #: * ``jacobian_s`` -- a PPC reset's Jacobian evaluation time (s);
+#: * ``reach_s`` -- a PPC reset's time to build the reachability rows (s);
 #: * ``solve_time_s`` -- a PPC trace entry's solver time (s).
-TIMING_KEYS: frozenset[str] = frozenset({"env_step_s", "overhead_s", "wall_s", "policy_s", "jacobian_s",
+TIMING_KEYS: frozenset[str] = frozenset({"env_step_s", "overhead_s", "wall_s", "policy_s", "jacobian_s", "reach_s",
                                          "solve_time_s"})
 
 
