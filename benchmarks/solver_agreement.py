@@ -132,8 +132,12 @@ def compare(res: Result, problems, refs, active_tol: float) -> dict[str, Any]:
     c = res.case
     gaps, xerr, viol, same, ratio = [], [], [], 0, []
     compared = outside = 0
-    for prob, x, ref in zip(problems, res.x, refs):
+    details = []
+    for i, (prob, x, ref) in enumerate(zip(problems, res.x, refs)):
         if x is None:
+            if ref is not None and res.judged and res.status[i] not in c.feasible_statuses:
+                details.append((i, f"status {res.status[i]} on a feasible problem (allowed: "
+                                   f"{', '.join(c.feasible_statuses)})"))
             continue
         viol.append(qp_corpus.violation(prob, x))
         if ref is None:
@@ -149,6 +153,10 @@ def compare(res: Result, problems, refs, active_tol: float) -> dict[str, Any]:
                 abs(f - f_ref) / (c.atol + c.rtol * abs(f_ref)))
         ratio.append(r)
         outside += r > 1.0
+        if r > 1.0 and res.judged:
+            details.append((i, f"|x - x_ref|_inf {np.max(np.abs(x - ref.x)):.2e} (|x_ref|_inf "
+                               f"{np.max(np.abs(ref.x)):.2e}), violation {viol[-1]:.2e}, f {f:.6e} vs "
+                               f"{f_ref:.6e}: {r:.1f} x the allowed error"))
     t = np.array(res.time_s) * 1e6
     solved = sum(s == "solved" for s in res.status)
     others = Counter(s for s in res.status if s != "solved")
@@ -159,14 +167,16 @@ def compare(res: Result, problems, refs, active_tol: float) -> dict[str, Any]:
         "active_same": same, "compared": compared, "outside": outside if res.judged else None,
         "worst_ratio": max(ratio, default=np.nan), "tol": (c.atol, c.rtol) if res.judged else None,
         "p50_us": float(np.percentile(t, 50)), "p99_us": float(np.percentile(t, 99)),
+        "details": details,
+        "unexpected": sum(d[1].startswith("status") for d in details),
     }
 
 
 def markdown(rows: list[dict[str, Any]], active_tol: float) -> str:
     head = ("| backend | solved | other statuses | objective gap median | objective gap max | x error max | "
             f"max violation | same active set (tol {active_tol:g}) | documented tol (atol, rtol) | "
-            "outside tol. (worst ratio) | p50 us | p99 us |")
-    out = [head, "|" + "---|" * 12]
+            "outside tol. (worst ratio) | status not allowed on a feasible problem | p50 us | p99 us |")
+    out = [head, "|" + "---|" * 13]
     for r in rows:
         tol = "not documented" if r["tol"] is None else f"{r['tol'][0]:.0e}, {r['tol'][1]:.0e}"
         outside = "not judged" if r["outside"] is None else f"{r['outside']} ({r['worst_ratio']:.1e})"
@@ -175,7 +185,8 @@ def markdown(rows: list[dict[str, Any]], active_tol: float) -> str:
             f"| {r['backend']} | {r['solved']}/{r['n']} ({100 * r['solved'] / r['n']:.1f} %) | {others} | "
             f"{r['gap_med']:.1e} | {r['gap_max']:.1e} | {r['xerr_max']:.1e} | {r['viol_max']:.1e} | "
             f"{r['active_same']}/{r['compared']} ({100 * r['active_same'] / max(r['compared'], 1):.1f} %) | "
-            f"{tol} | {outside} | {r['p50_us']:.0f} | {r['p99_us']:.0f} |")
+            f"{tol} | {outside} | {r['unexpected'] if r['tol'] is not None else '-'} | "
+            f"{r['p50_us']:.0f} | {r['p99_us']:.0f} |")
     return "\n".join(out)
 
 
@@ -238,9 +249,15 @@ def main(argv: list[str] | None = None) -> int:
           f"(active set from {', '.join(f'{k} {v}' for k, v in origin.items() if k != 'none')}"
           f"{'; none verified: ' + str(origin['none']) if origin['none'] else ''})\n")
     print(markdown(rows, args.active_tol))
-    bad = [r["backend"] for r in rows if r["outside"]]
+    bad = [r["backend"] for r in rows if r["details"]]
     if bad:
-        print(f"\nOUTSIDE their documented tolerance on some solved problem: {', '.join(bad)}")
+        print(f"\nBackends with a tolerance row that break it (x, violation, objective outside the row, or a "
+              f"status the row does not allow on a feasible problem): {', '.join(bad)}\n")
+        envs, pols = data["env_names"], data["policy_names"]
+        for r in rows:
+            for i, what in r["details"]:
+                print(f"- {r['backend']}: problem {i} ({envs[data['env'][i]]}, {pols[data['policy'][i]]}, seed "
+                      f"{data['seed'][i]}, reset {data['reset'][i]}, window {data['window'][i]}): {what}")
     return 0
 
 
