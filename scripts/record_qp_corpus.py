@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--subset-out", type=Path, default=None,
                     help="also write the test subset with exact references here "
                          "(tests/solvers/data/ppc_corpus_refs.npz)")
-    ap.add_argument("--subset-size", type=int, default=150, help="problems in the subset")
+    ap.add_argument("--subset-size", type=int, default=120, help="problems in the subset (120: < 1 MB with reachability rows)")
     ap.add_argument("--subset-from", type=Path, default=None,
                     help="take the subset from this existing corpus instead of running episodes")
     args = ap.parse_args(argv)
