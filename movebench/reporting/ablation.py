@@ -41,7 +41,10 @@ from movebench.reporting.report import (
     FALLBACK_STATUSES,
     SOLVER_OUTCOMES,
     STATIC_ENV,
+    md_table,
+    pct,
     solver_table,
+    success_cell,
 )
 from movebench.reporting.stats import clopper_pearson, latency_summary, mcnemar_paired
 
@@ -190,15 +193,6 @@ def build_ablation_report(variants: Sequence[VariantResults], *, reference: str 
 # ------------------------------------------------------------------ Markdown
 
 
-def _pct(x: float | None, nd: int = 0) -> str:
-    return "–" if x is None else f"{100.0 * x:.{nd}f}"
-
-
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
-
-
 def _fmt(x: float | None, nd: int = 3) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -215,7 +209,7 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
     policies = sorted({r["policy"] for r in rows_in})
     parts = [f"# Constraint ablation ({report['episodes']} episodes; policy: {', '.join(policies)})", "",
              "## Variants", ""]
-    parts += [_md_table(["Variant", "Wrapper", "Constraints", "Episodes", "Seeds per env", "Errors"], [
+    parts += [md_table(["Variant", "Wrapper", "Constraints", "Episodes", "Seeds per env", "Errors"], [
         [_row_label(r, many), r["wrapper"],
          "closed form (alpha clamped to [1, T/K])" if r["constraints"] is None
          else (", ".join(r["constraints"]) if isinstance(r["constraints"], list) else r["constraints"]) or "(none)",
@@ -224,13 +218,8 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
     parts += ["## Success rate (%), 95 % Clopper–Pearson interval", ""]
     rows = []
     for r in rows_in:
-        cells = []
-        for c in cols:
-            x = r["success"].get(c)
-            cells.append("–" if x is None else f"{_pct(x['rate'], 1 if c in (DYN_ONLY, ALL) else 0)} "
-                                               f"[{_pct(x['ci95'][0])}–{_pct(x['ci95'][1])}]")
-        rows.append([_row_label(r, many), *cells])
-    parts += [_md_table(["Variant", *cols], rows), ""]
+        rows.append([_row_label(r, many), *[success_cell(r["success"].get(c), c) for c in cols]])
+    parts += [md_table(["Variant", *cols], rows), ""]
 
     parts += [f"## Against `{ref}`: points, exact McNemar p on the paired (env, seed) episodes both ran", ""]
     rows = []
@@ -243,24 +232,24 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
             cells.append("–" if m is None else f"{m['points']:+.1f} (p={m['p_value']:.2g}, "
                                                f"{m['a_only']}/{m['b_only']} of {m['n']})")
         rows.append([_row_label(r, many), *cells])
-    parts += [_md_table(["Variant", *cols], rows) if rows else f"_no variant paired with `{ref}`_", "",
+    parts += [md_table(["Variant", *cols], rows) if rows else f"_no variant paired with `{ref}`_", "",
               f"Cells: points over `{ref}` on the paired episodes (p; episodes only this variant / only `{ref}` "
               "succeeded in, of the paired ones).", ""]
 
     parts += ["## Executed chunks violating a limit (Pinocchio checks)", ""]
-    parts += [_md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum"], [
+    parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum"], [
         [_row_label(r, many), str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS],
          str(r["violating_chunks_total"])] for r in rows_in]), ""]
 
     names = report["constraints"]
     parts += ["## Active constraints: share of PPC chunk resets with the constraint at its bound (%)", ""]
-    parts += [_md_table(["Variant", "Resets", *names, "any"], [
+    parts += [md_table(["Variant", "Resets", *names, "any"], [
         [_row_label(r, many), str(r["resets"]),
-         *[_active_text(r, n) for n in names], _pct(r["any_active"]["share"], 1)] for r in rows_in]), "",
+         *[_active_text(r, n) for n in names], pct(r["any_active"]["share"], 1)] for r in rows_in]), "",
               "`–`: the variant does not enable the constraint (the closed form reports its alpha clamps).", ""]
 
     parts += ["## Solve time per chunk reset (ms, `solve_time_s` of the PPC trace)", ""]
-    parts += [_md_table(["Variant", "Resets", "p50", "p99", "QP solves", "QP p50", "QP p99"], [
+    parts += [md_table(["Variant", "Resets", "p50", "p99", "QP solves", "QP p50", "QP p99"], [
         [_row_label(r, many), str(r["solve_ms"]["all"]["n"]), _fmt(r["solve_ms"]["all"]["p50"]),
          _fmt(r["solve_ms"]["all"]["p99"]), str(r["solve_ms"]["qp"]["n"]), _fmt(r["solve_ms"]["qp"]["p50"]),
          _fmt(r["solve_ms"]["qp"]["p99"])] for r in rows_in]), ""]
@@ -275,7 +264,7 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
                      ", ".join(f"{k} {s['fallback_by_status'].get(k, 0)}" for k in FALLBACK_STATUSES
                                if s["fallback_by_status"].get(k)) or "–",
                      "; ".join(f"{why} ({n})" for why, n in list(s["reasons"].items())[:2]) or "–"])
-    parts += [_md_table(["Variant", "Resets", *SOLVER_OUTCOMES, "Fallbacks by status", "Top reasons"], rows)
+    parts += [md_table(["Variant", "Resets", *SOLVER_OUTCOMES, "Fallbacks by status", "Top reasons"], rows)
               if rows else "_no PPC resets_", ""]
     return "\n".join(parts) + "\n"
 
@@ -286,7 +275,7 @@ def _active_text(r: dict[str, Any], name: str) -> str:
     a = r["active"].get(name)
     if not enabled and (a is None or a["resets"] == 0):
         return "–"
-    return _pct(None if a is None else a["share"], 1)
+    return pct(None if a is None else a["share"], 1)
 
 
 def _seeds_text(per_env: dict[str, int]) -> str:
@@ -352,7 +341,7 @@ def sources_markdown(variants: Sequence[VariantResults]) -> str:
             commit = (code.get("git_commit") or "-")[:10] + (" (+diff)" if code.get("git_diff_sha256") else "")
             rows.append([v.name, f"`{Path(src['file']).parent.name}/{Path(src['file']).name}`", str(src["policy"]),
                          str(src["episodes"]), f"`{commit}`"])
-    return "## Sources\n\n" + (_md_table(["Variant", "File", "Policy", "Episodes", "Git commit"], rows)
+    return "## Sources\n\n" + (md_table(["Variant", "File", "Policy", "Episodes", "Git commit"], rows)
                                 if rows else "_no results files_") + "\n"
 
 

@@ -328,14 +328,23 @@ def build_report(records: Iterable[EpisodeRecord | dict], bare_wrapper: str = BA
 # ------------------------------------------------------------------ Markdown
 
 
-def _pct(x: float | None, nd: int = 0) -> str:
+def pct(x: float | None, nd: int = 0) -> str:
+    """A share as a percentage with ``nd`` decimals; ``–`` for None."""
     return "–" if x is None else f"{100.0 * x:.{nd}f}"
 
 
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table (every cell already a string)."""
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def success_cell(cell: dict[str, Any] | None, column: str) -> str:
+    """One success-table cell: ``rate [lo–hi]`` in %, one decimal in the pooled columns."""
+    if cell is None:
+        return "–"
+    return f"{pct(cell['rate'], 1 if column in (DYN_ONLY, ALL) else 0)} [{pct(cell['ci95'][0])}–{pct(cell['ci95'][1])}]"
 
 
 def _fmt_ms(x: float | None) -> str:
@@ -350,14 +359,8 @@ def render_markdown(report: dict[str, Any]) -> str:
              "## Success rate (%), 95 % Clopper–Pearson interval", ""]
     rows = []
     for r in s["rows"]:
-        cells = []
-        for c in cols:
-            x = r["cells"].get(c)
-            cells.append("–" if x is None else
-                         f"{_pct(x['rate'], 1 if c in (DYN_ONLY, ALL) else 0)} "
-                         f"[{_pct(x['ci95'][0])}–{_pct(x['ci95'][1])}]")
-        rows.append([r["label"], *cells])
-    parts += [_md_table(["Method", *cols], rows), ""]
+        rows.append([r["label"], *[success_cell(r["cells"].get(c), c) for c in cols]])
+    parts += [md_table(["Method", *cols], rows), ""]
     parts += [f"## Gain over the bare policy ({s['bare_wrapper']}), points; exact McNemar p on paired seeds", ""]
     rows = []
     for r in s["rows"]:
@@ -372,22 +375,22 @@ def render_markdown(report: dict[str, Any]) -> str:
             p = g["mcnemar"]["p_value"] if g["mcnemar"] else None
             cells.append(f"{g['points']:+.1f} (p={p:.2g})" if p is not None else f"{g['points']:+.1f}")
         rows.append([r["label"], *cells])
-    parts += [_md_table(["Method", *cols], rows) if rows else "_no method beside the bare policy_", ""]
+    parts += [md_table(["Method", *cols], rows) if rows else "_no method beside the bare policy_", ""]
 
     parts += ["## alpha per chunk reset (paper App. C)", ""]
     rows = []
     for r in report["alpha"]["rows"]:
         for e in r["envs"]:
             rows.append([r["label"], e["label"], str(e["chunks"]), f"{e['median']:.2f}", f"{e['p90']:.2f}",
-                         f"{e['max']:.2f}", f"{_pct(e['frac_ge_2'], 1)} %",
-                         "–" if e["frac_at_cap"] is None else f"{_pct(e['frac_at_cap'], 1)} %"])
-    parts += [_md_table(["Method", "Env", "Chunks", "Median", "P90", "Max", "alpha >= 2", "alpha = T/K"], rows)
+                         f"{e['max']:.2f}", f"{pct(e['frac_ge_2'], 1)} %",
+                         "–" if e["frac_at_cap"] is None else f"{pct(e['frac_at_cap'], 1)} %"])
+    parts += [md_table(["Method", "Env", "Chunks", "Median", "P90", "Max", "alpha >= 2", "alpha = T/K"], rows)
               if rows else "_no PPC episodes_", ""]
 
     parts += ["## nu_t (sim-consistency gate) activation, share of chunk resets", ""]
-    rows = [[r["label"], lab, str(v["resets"]), f"{_pct(v['rate'], 1)} %"]
+    rows = [[r["label"], lab, str(v["resets"]), f"{pct(v['rate'], 1)} %"]
             for r in report["nu"]["rows"] for lab, v in r["envs"].items()]
-    parts += [_md_table(["Method", "Env", "Resets", "nu_t rate"], rows) if rows else "_no PPC episodes_", ""]
+    parts += [md_table(["Method", "Env", "Resets", "nu_t rate"], rows) if rows else "_no PPC episodes_", ""]
 
     parts += ["## Wrapper overhead per chunk reset and env step time (ms)", ""]
     rows = []
@@ -395,37 +398,37 @@ def render_markdown(report: dict[str, Any]) -> str:
         o, e, p = r["overhead_ms"], r["env_step_ms"], r["policy_call_ms"]
         rows.append([r["label"], str(o["n"]), _fmt_ms(o["mean"]), _fmt_ms(o["median"]), _fmt_ms(o["p90"]),
                      _fmt_ms(o["p99"]), _fmt_ms(o["max"]), _fmt_ms(e["mean"]), _fmt_ms(e["p99"]), _fmt_ms(p["mean"])])
-    parts += [_md_table(["Method", "Resets", "Mean", "Median", "P90", "P99", "Max", "Env step mean", "Env step P99",
+    parts += [md_table(["Method", "Resets", "Mean", "Median", "P90", "P99", "Max", "Env step mean", "Env step P99",
                          "Policy call mean"], rows), ""]
 
     parts += ["## Policy calls per episode", ""]
     rows = [[r["label"], str(r["episodes"]), f"{r['mean_calls']:.1f}", f"{r['mean_steps']:.1f}"]
             for r in report["calls"]["rows"]]
-    parts += [_md_table(["Method", "Episodes", "Calls / episode", "Steps / episode"], rows), ""]
+    parts += [md_table(["Method", "Episodes", "Calls / episode", "Steps / episode"], rows), ""]
 
     parts += ["## Executed chunks violating a limit (Pinocchio checks)", ""]
     rows = [[r["label"], str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS]]
             for r in report["violations"]["rows"]]
-    parts += [_md_table(["Method", "Chunks checked", *VIOLATION_KINDS], rows), ""]
+    parts += [md_table(["Method", "Chunks checked", *VIOLATION_KINDS], rows), ""]
 
     parts += ["## PPC chunk resets by solver outcome (fallback = the projected closed form)", ""]
     solver_rows = report.get("solver", {"rows": []})["rows"]
     rows = [[r["label"], str(r["resets"]), *[str(r["outcomes"][k]) for k in SOLVER_OUTCOMES],
              ", ".join(f"{k} {v}" for k, v in r["fallback_by_status"].items() if v) or "–",
              str(r["time_limit_exceeded"])] for r in solver_rows]
-    parts += [_md_table(["Method", "Resets", *SOLVER_OUTCOMES, "Fallbacks by solver status",
+    parts += [md_table(["Method", "Resets", *SOLVER_OUTCOMES, "Fallbacks by solver status",
                          "Solved past the time limit"], rows) if rows else "_no PPC episodes_", ""]
     reason_rows = [[r["label"], str(n), why] for r in solver_rows for why, n in list(r["reasons"].items())[:5]]
     if reason_rows:
         parts += ["Fallback and unsatisfiable reasons (the five most frequent per method):", "",
-                  _md_table(["Method", "Resets", "Reason"], reason_rows), ""]
+                  md_table(["Method", "Resets", "Reason"], reason_rows), ""]
 
     errs = [r for r in report["errors"]["rows"] if r["errors"]]
     parts += ["## Episodes that raised (counted as failures)", ""]
     if errs:
         rows = [[r["label"], str(r["errors"]), "; ".join(f"{_env_label(x['env'])}/{x['seed']}: {x['error']}"
                                                         for x in r["episodes"][:3])] for r in errs]
-        parts += [_md_table(["Method", "Errors", "First ones"], rows)]
+        parts += [md_table(["Method", "Errors", "First ones"], rows)]
     else:
         parts += ["none"]
     return "\n".join(parts) + "\n"
