@@ -23,6 +23,15 @@ variance, ``R = v_var / |dp|^2`` (:func:`measurement_variance`). The oracle has
 
 At the start of an episode the filter sits at ``x = 1`` with ``P = 0``, as if the
 previous (virtual) reset had run the bare policy; the first gain is ``Q/(Q + R)``.
+
+The acceleration channel has its own confidence (issue 11): a source that reports the
+per-axis variance ``accel_var`` of its acceleration estimate gets the estimate shrunk
+by its signal-to-noise ratio, ``a <- g a`` with the positive-part James-Stein factor
+``g = max(0, 1 - 3 accel_var / |a|^2)`` (:func:`accel_gain`): ``|a|^2 - 3 accel_var`` is
+the unbiased estimate of the signal's power, so ``g`` is the Wiener gain with that
+estimate plugged in. An estimate no larger than its own noise gives ``g = 0`` (the
+second-order terms are off for the reset); an exact source (``accel_var = 0``) gives
+``g = 1`` and the acceleration passes unchanged.
 """
 from __future__ import annotations
 
@@ -57,6 +66,29 @@ def measurement_variance(v_var_m2: float, dp_norm2: float) -> float:
     if dp_norm2 == 0.0:
         return math.inf
     return v_var_m2 / dp_norm2
+
+
+def accel_gain(accel_norm2: float, accel_var: float) -> float:
+    """Shrinkage factor of a noisy acceleration estimate (module docstring).
+
+    Parameters
+    ----------
+    accel_norm2 : float
+        ``|a|^2`` of the estimate, (m/step^2)^2.
+    accel_var : float
+        Per-axis variance of the estimate, (m/step^2)^2, >= 0.
+
+    Returns
+    -------
+    float
+        ``max(0, 1 - 3 accel_var / |a|^2)`` in [0, 1]; exactly 1 for ``accel_var = 0``
+        and 0 for a zero estimate with noise.
+    """
+    if accel_var == 0.0:
+        return 1.0
+    if accel_norm2 <= 3.0 * accel_var:
+        return 0.0
+    return 1.0 - 3.0 * accel_var / accel_norm2
 
 
 def kalman_gain(P_prior: float, R: float) -> float:

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from ppc_opt.confidence import GAIN_FLOOR, AlphaFilter, measurement_variance
+from ppc_opt.confidence import GAIN_FLOOR, AlphaFilter, accel_gain, measurement_variance
 from ppc_opt.config import PPCConfig
 from ppc_opt.correct import Correction, _correct
 from ppc_opt.correct import identity as _identity
@@ -83,6 +83,9 @@ class ResetTrace:
         ``"grasp"``, ``"nu_teleport"``, ``"nu_jump"`` or ``"grasp+nu_..."``.
     kalman_gain : float
         ``K_kal`` of this reset (0 for a bypass: no measurement).
+    accel_gain : float
+        Shrinkage applied to the acceleration (:func:`ppc_opt.confidence.accel_gain`;
+        1 without an acceleration or with an exact one, 0 when it was dropped as noise).
     lam : float
         Path-effort weight used (``config.lam / K_kal``).
     dp_source : str
@@ -119,6 +122,7 @@ class ResetTrace:
     grasp: bool
     gate_reason: str | None
     kalman_gain: float
+    accel_gain: float
     lam: float
     dp_source: str
     mode: str
@@ -260,7 +264,7 @@ class PPC:
 
     def correct(self, chunk: np.ndarray, v: Any, *, accel: Any = None, tcp: Any = None,
                 obj_pos: Any = None, obj_vel: Any = None, q: Any = None,
-                jacobian: Any = None, v_var: float = 0.0, holding: bool = False,
+                jacobian: Any = None, v_var: float = 0.0, accel_var: float = 0.0, holding: bool = False,
                 lead_steps: float = 0.0, reach_rows: Any = None) -> Correction:
         """Correct one chunk at a chunk reset.
 
@@ -293,6 +297,10 @@ class PPC:
         v_var : float
             Per-axis variance of ``v`` from the velocity source, (m/step)^2; 0 for the
             oracle (filter gain 1).
+        accel_var : float
+            Per-axis variance of ``accel``, (m/step^2)^2; the acceleration is shrunk by
+            its signal-to-noise ratio (:func:`ppc_opt.confidence.accel_gain`). 0 (an
+            exact acceleration) passes it unchanged.
         holding : bool
             The gripper holds the object (the robot's own grasp detector). Fires the
             grasp gate whatever the TCP-object distance: a held object moves with the
@@ -319,6 +327,13 @@ class PPC:
         _, vt = _vec3("v", v, "m/step")
         if not (isinstance(v_var, (int, float)) and v_var >= 0.0 and not math.isnan(v_var)):
             raise PPCInputError("v_var", "a per-axis variance >= 0 in (m/step)^2", v_var)
+        if not (isinstance(accel_var, (int, float)) and accel_var >= 0.0 and math.isfinite(accel_var)):
+            raise PPCInputError("accel_var", "a finite per-axis variance >= 0 in (m/step^2)^2", accel_var)
+        a_gain = 1.0
+        if accel is not None and accel_var > 0.0:
+            a_arr, at = _vec3("accel", accel, "m/step^2")
+            a_gain = accel_gain(at[0] * at[0] + at[1] * at[1] + at[2] * at[2], float(accel_var))
+            accel = None if a_gain == 0.0 else a_arr * a_gain
         if tcp is None:
             tcp_t = self._tcp_last
             tcp = None if tcp_t is None else np.array(tcp_t)
@@ -427,6 +442,7 @@ class PPC:
         tr.grasp = grasp
         tr.gate_reason = gate_reason
         tr.kalman_gain = filt.gain
+        tr.accel_gain = a_gain
         tr.lam = lam
         tr.dp_source = dp_source
         tr.mode = out.mode_used

@@ -34,6 +34,7 @@ from movebench.evaluation.results import EpisodeKey
 from movebench.wrappers import WRAPPER_NAMES, WRAPPER_OPTIONS, parse_wrapper_options
 from movebench.wrappers.latency import TIMINGS
 from movebench.wrappers.velocity import V_MAX_MPS, OracleVelocity, TrackerVelocity
+from movebench.wrappers.velocity_filter import FilteredVelocity
 from ppc_opt import PPC, PPCConfig
 from ppc_opt.validation import backend
 
@@ -86,7 +87,10 @@ class EvalSpec:
     velocity : str
         PPC's velocity source: ``"oracle"``, ``"oracle:sigma_v=0.1,sigma_theta_deg=10"``
         or ``"tracker:sigma_p_m=0.002"`` (keyword arguments of
-        :class:`movebench.wrappers.velocity.OracleVelocity` / ``TrackerVelocity``).
+        :class:`movebench.wrappers.velocity.OracleVelocity` / ``TrackerVelocity``). A noisy
+        oracle is followed by :class:`movebench.wrappers.velocity_filter.FilteredVelocity`
+        (``filter=0`` turns it off, ``jerk_std=`` sets its process noise):
+        :func:`make_velocity`.
     max_steps : int
         Env steps per episode.
     keep_trajectory : bool
@@ -227,8 +231,19 @@ def with_v_max(velocity: str, ppc: str, v_max_mps: float) -> tuple[str, str, flo
     return velocity, ppc, v_max
 
 
-def make_velocity(spec: str) -> OracleVelocity | TrackerVelocity:
+#: Keys of an oracle spec that configure the filter after it, not the oracle.
+FILTER_KEYS = ("filter", "jerk_std")
+
+
+def make_velocity(spec: str) -> OracleVelocity | TrackerVelocity | FilteredVelocity:
     """The velocity source of ``spec`` (:func:`parse_velocity`), its parameters checked.
+
+    A noisy oracle (``sigma_v`` or ``sigma_theta_deg`` > 0) models a tracker's raw,
+    white-noise reading; it comes wrapped in the filter a user would put after it,
+    :class:`~movebench.wrappers.velocity_filter.FilteredVelocity` (issue 11, docs/wrapper.md
+    "Velocity noise"). ``filter=0`` gives the raw reading (the study's ablation);
+    ``jerk_std=`` is the filter's process noise. A noise-free oracle and the tracker
+    (a Kalman filter itself) are returned as they are.
 
     Raises
     ------
@@ -237,8 +252,21 @@ def make_velocity(spec: str) -> OracleVelocity | TrackerVelocity:
     """
     kind, kwargs = parse_velocity(spec)
     cls = OracleVelocity if kind == "oracle" else TrackerVelocity
+    fkw = {k: kwargs.pop(k) for k in FILTER_KEYS if k in kwargs}
+    if fkw and kind != "oracle":
+        raise SpecError("velocity", f"{sorted(fkw)} configure the filter after a noisy oracle; the tracker "
+                        f"filters itself (in {spec!r})")
+    use_filter = fkw.pop("filter", 1.0)
+    if use_filter not in (0.0, 1.0):
+        raise SpecError("velocity", f"filter: expected 0 or 1, got {use_filter:g} (in {spec!r})")
     try:
-        return cls(**kwargs)
+        src = cls(**kwargs)
+        if isinstance(src, OracleVelocity) and src.noisy and use_filter:
+            return FilteredVelocity(src, **fkw)
+        if fkw:
+            raise ValueError(f"{sorted(fkw)} set a filter that a {'noise-free oracle' if use_filter else 'filter=0'} "
+                             "does not have")
+        return src
     except TypeError:
         known = sorted(p for p in inspect.signature(cls).parameters)
         raise SpecError("velocity", f"unknown parameter in {spec!r}; {kind} takes {known}") from None

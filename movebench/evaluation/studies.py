@@ -94,6 +94,8 @@ def _structural() -> list[Variant]:
 #: Noise grid of issue 11: sigma_v (relative speed error) x sigma_theta (deg).
 NOISE_SIGMA_V: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
 NOISE_SIGMA_THETA_DEG: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0)
+#: Grid points also run on the raw reading (no filter after the noisy oracle).
+NOISE_RAW_POINTS: tuple[tuple[float, float], ...] = ((0.3, 20.0), (0.5, 40.0))
 
 
 def _noise() -> list[Variant]:
@@ -103,6 +105,12 @@ def _noise() -> list[Variant]:
             out.append(Variant(f"ppc_auto_sv{sv:g}_st{st:g}", "ppc_auto",
                                velocity=f"oracle:sigma_v={sv:g},sigma_theta_deg={st:g}",
                                series="ppc_auto", coords=(sv, st)))
+    # What the filter after the raw reading buys (docs/wrapper.md "Velocity noise"): the
+    # raw reading at the paper's "typical tracker" level and at the grid's corner.
+    for sv, st in NOISE_RAW_POINTS:
+        out.append(Variant(f"ppc_auto_raw_sv{sv:g}_st{st:g}", "ppc_auto",
+                           velocity=f"oracle:sigma_v={sv:g},sigma_theta_deg={st:g},filter=0",
+                           series="ppc_auto (raw reading, filter=0)", coords=(sv, st)))
     out.append(Variant("ppc_auto_tracker", "ppc_auto", velocity="tracker:sigma_p_m=0.002", series="tracker"))
     return out
 

@@ -21,7 +21,8 @@ each row's own displacement (the lag ``w(L)`` stays). Without a lead (``L = 0``)
 are the same. A zero velocity (and no acceleration) leaves the rows bit for bit.
 
 Fair comparison with PPC: the same velocity source (``v``, and ``accel`` when the source
-has one and ``use_accel``; ``config.second_order = "off"`` also drops it), ``v`` capped
+has one and ``use_accel``, shrunk by its confidence as PPC shrinks it,
+:func:`ppc_opt.confidence.accel_gain`; ``config.second_order = "off"`` also drops it), ``v`` capped
 at ``config.v_max_mps * dt`` as inside :func:`ppc_opt.correct`, the same lead, and with
 ``gates=True`` the same bypass gates as :class:`ppc_opt.PPC` (``ppc_opt.gates``: the
 grasp radius and the robot's grasp detector ``Snapshot.holding`` -- a held object moves
@@ -42,6 +43,7 @@ from movebench.wrappers.latency import DEFAULT_DELAY_STEPS, DEFAULT_TIMING, Pend
 from movebench.wrappers.open_loop import HORIZON_CAP
 from movebench.wrappers.velocity import OracleVelocity, VelocityEstimate, VelocitySource
 from ppc_opt import PPCConfig
+from ppc_opt.confidence import accel_gain
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 
 
@@ -183,6 +185,10 @@ class FeedForwardWrapper(PlanWrapper):
         if nv > self.v_cap:  # as ppc_opt.correct: the direction is kept
             v = v * (self.v_cap / nv)
         a = est.accel if (self.use_accel and est.accel is not None) else None
+        if a is not None and est.accel_var > 0.0:  # the same shrinkage as PPC's (ppc_opt.confidence)
+            a_arr = np.asarray(a, dtype=float)
+            g = accel_gain(float(a_arr @ a_arr), float(est.accel_var))
+            a = None if g == 0.0 else a_arr * g
         lead = float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0
         moving = bool(np.any(v != 0.0)) or (a is not None and bool(np.any(np.asarray(a) != 0.0)))
         if reason is None and moving:

@@ -10,7 +10,8 @@ position. At each chunk reset (a chunk delivered by the latency model) it calls
   the last live row when latency left fewer -- the same "continue as it was heading"
   rule :mod:`ppc_opt.warp` applies beyond ``T``;
 * the velocity source's estimate ``v`` (m/step), its acceleration (when the source
-  has one and ``use_accel``) and its variance ``v_var`` (PPC's confidence filter);
+  has one and ``use_accel``) and their variances ``v_var`` and ``accel_var`` (PPC's
+  confidence filter and acceleration shrinkage, :mod:`ppc_opt.confidence`);
 * the current TCP position (grasp gate, workspace constraint), the object position
   (grasp gate) and the simulator-reported object velocity (nu_t gate; None with
   ``sim_velocity_gate=False``, which turns nu_t into the jump detector);
@@ -222,7 +223,8 @@ class PPCWrapper(PlanWrapper):
         out = self.ppc.correct(
             rows_in, est.v, accel=accel, tcp=obs.tcp_pos_m, obj_pos=obs.obj_pos_m,
             obj_vel=obs.obj_vel_reported_mps if self.sim_velocity_gate else None,
-            jacobian=J, v_var=float(est.var), holding=obs.holding,
+            jacobian=J, v_var=float(est.var), accel_var=float(est.accel_var) if accel is not None else 0.0,
+            holding=obs.holding,
             lead_steps=float(obs.tick - pending.issue_tick) if self.latency_lead else 0.0, reach_rows=rows)
         overhead = time.perf_counter() - t0
         trace = json_safe(asdict(self.ppc.trace[-1]))
@@ -234,6 +236,7 @@ class PPCWrapper(PlanWrapper):
             "padded_rows": max(0, T - live.shape[0]),
             "v": json_safe(est.v),
             "v_var": float(est.var),
+            "accel_var": float(est.accel_var),
             "alpha_cap": T / self.ppc.config.K,
             "active_constraints": list(out.active_constraints),
             "ppc": trace,

@@ -45,11 +45,16 @@ class VelocityEstimate:
         Target acceleration (m/step^2); None when the source has none (yet).
     var : float
         Per-axis variance of ``v`` ((m/step)^2); 0 for an exact source.
+    accel_var : float
+        Per-axis variance of ``accel`` ((m/step^2)^2); 0 for an exact source (or when
+        ``accel`` is None). PPC shrinks the acceleration by its signal-to-noise ratio
+        (:func:`ppc_opt.confidence.accel_gain`).
     """
 
     v: np.ndarray
     accel: np.ndarray | None
     var: float
+    accel_var: float = 0.0
 
 
 class VelocitySource(Protocol):
@@ -117,10 +122,15 @@ class OracleVelocity:
     -----
     The first update of an episode has no previous position: ``v = 0``. ``accel`` is
     the second difference (m/step^2) of the capped signal, None until two
-    differences exist. ``var`` is 0 without noise; with noise it is the noise's
+    differences exist (from the third update on; the first update's ``v = 0`` is not
+    a difference). ``var`` is 0 without noise; with noise it is the noise's
     expected per-axis variance at the current speed,
     ``|v|^2 (sigma_v^2 + 2 (1 - exp(-sigma_theta^2 / 2))) / 3`` (magnitude and angle
-    errors of a rotated vector, split over three axes).
+    errors of a rotated vector, split over three axes). The noise is white (drawn
+    afresh each step), so ``accel_var`` is the sum of the two readings' ``var``.
+    A noisy reading is what a tracker would deliver before any filtering:
+    :class:`movebench.wrappers.velocity_filter.FilteredVelocity` is the filter the
+    evaluation puts after it by default (``make_velocity``).
     """
 
     def __init__(self, v_max_mps: float = V_MAX_MPS, dt_s: float = DT_S, sigma_v: float = 0.0,
@@ -154,6 +164,7 @@ class OracleVelocity:
         self._rng = np.random.default_rng(self._seed if seed is None else seed)
         self._prev: np.ndarray | None = None
         self._prev_v: np.ndarray | None = None
+        self._prev_var = 0.0
 
     def _noise(self, v: np.ndarray) -> np.ndarray:
         speed = float(np.linalg.norm(v))
@@ -176,7 +187,8 @@ class OracleVelocity:
     def update(self, obj_pos_m: np.ndarray) -> VelocityEstimate:
         """Read the true position of this step; return the estimate (module docstring)."""
         p = _pos3(obj_pos_m)
-        if self._prev is None:
+        first = self._prev is None
+        if first:
             v = np.zeros(3)
         else:
             v = cap_norm(p - self._prev, self.cap_m)
@@ -187,8 +199,11 @@ class OracleVelocity:
             var = float(v @ v) * (self.sigma_v ** 2 + 2.0 * (1.0 - math.exp(-th * th / 2.0))) / 3.0
             v = self._noise(v)
         accel = None if self._prev_v is None else v - self._prev_v
-        self._prev_v = v
-        return VelocityEstimate(v, accel, var)
+        accel_var = 0.0 if accel is None else var + self._prev_var
+        if not first:  # the first reading's v = 0 is no difference: no acceleration from it
+            self._prev_v = v
+            self._prev_var = var
+        return VelocityEstimate(v, accel, var, accel_var)
 
 
 def _kalman_model(order: int, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -306,5 +321,6 @@ class TrackerVelocity:
                 self._x = x + np.outer(Kg, innov)
                 self._P = P - np.outer(Kg, P[0, :])
         v = cap_norm(self._x[1].copy(), self.cap_m)
-        accel = self._x[2].copy() if self._order == 3 else None
-        return VelocityEstimate(v, accel, float(self._P[1, 1]))
+        if self._order == 3:
+            return VelocityEstimate(v, self._x[2].copy(), float(self._P[1, 1]), float(self._P[2, 2]))
+        return VelocityEstimate(v, None, float(self._P[1, 1]))

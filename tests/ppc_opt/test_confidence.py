@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ppc_opt.confidence import AlphaFilter, kalman_gain, measurement_variance
+from ppc_opt.confidence import AlphaFilter, accel_gain, kalman_gain, measurement_variance
 from ppc_opt.errors import PPCInputError
 
 alphas = st.floats(1.0, 8.0)
@@ -131,3 +131,26 @@ def test_bad_knobs_raise():
         AlphaFilter(q=-1.0)
     with pytest.raises(PPCInputError, match="beta_revert"):
         AlphaFilter(q=1.0, beta_revert=1.5)
+
+
+# ------------------------------------------------------------ acceleration shrinkage
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.0, 1e-4), st.floats(0.0, 1e-6))
+def test_accel_gain_is_a_shrinkage_in_unit_interval(norm2, var):
+    g = accel_gain(norm2, var)
+    assert 0.0 <= g <= 1.0
+    if var == 0.0:
+        assert g == 1.0                                   # an exact estimate passes unchanged
+    elif norm2 <= 3.0 * var:
+        assert g == 0.0                                   # no larger than its noise: dropped
+
+
+def test_accel_gain_values():
+    assert accel_gain(4e-8, 1e-8) == pytest.approx(0.25, rel=1e-15)     # 1 - 3/4
+    assert accel_gain(3e-8, 1e-8) == 0.0
+    assert accel_gain(0.0, 1e-12) == 0.0
+    # monotone: a stronger signal at the same noise keeps more of itself
+    gs = [accel_gain(n2, 1e-8) for n2 in (4e-8, 1e-7, 1e-6, 1e-4)]
+    assert gs == sorted(gs) and gs[-1] > 0.999

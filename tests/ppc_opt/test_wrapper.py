@@ -304,6 +304,30 @@ def test_noisy_source_with_a_still_plan_suppresses_the_path_channel():
     assert out.deltas[0, 0] > 0.002
 
 
+def test_accel_variance_shrinks_or_drops_the_acceleration():
+    chunk = _fixed_chunk()
+    v = np.array([0.004, 0.001, 0.0])
+    a = np.array([2e-4, -1e-4, 0.0])                              # |a|^2 = 5e-8
+    exact = PPC(CFG, mode="closed").correct(chunk, v, accel=a)
+    same = PPC(CFG, mode="closed")
+    out = same.correct(chunk, v, accel=a, accel_var=0.0)
+    np.testing.assert_array_equal(out.chunk, exact.chunk)         # exact acceleration: bit for bit
+    assert same.trace[-1].accel_gain == 1.0
+    half = PPC(CFG, mode="closed")
+    out = half.correct(chunk, v, accel=a, accel_var=5e-8 / 6.0)   # g = 1 - 3 var/|a|^2 = 1/2
+    assert half.trace[-1].accel_gain == pytest.approx(0.5, rel=1e-12)
+    ref = PPC(CFG, mode="closed").correct(chunk, v, accel=0.5 * a)
+    np.testing.assert_allclose(out.chunk, ref.chunk, rtol=0, atol=1e-15)
+    noise = PPC(CFG, mode="closed")
+    out = noise.correct(chunk, v, accel=a, accel_var=1e-7)         # |a|^2 < 3 var: dropped
+    assert noise.trace[-1].accel_gain == 0.0
+    np.testing.assert_array_equal(out.chunk, PPC(CFG, mode="closed").correct(chunk, v).chunk)
+    with pytest.raises(PPCInputError, match="accel_var"):
+        PPC(CFG, mode="closed").correct(chunk, v, accel=a, accel_var=-1.0)
+    with pytest.raises(PPCInputError, match="accel_var"):
+        PPC(CFG, mode="closed").correct(chunk, v, accel=a, accel_var=math.inf)
+
+
 # ---------------------------------------------------------------- trace and state
 
 def test_trace_length_fields_and_arrays():

@@ -71,6 +71,15 @@ def test_noise_study_is_the_issue_grid_paired_against_bare():
     grid = {v.coords for v in study.variants() if v.series == "ppc_auto"}
     assert grid == {(sv, st) for sv in NOISE_SIGMA_V for st in NOISE_SIGMA_THETA_DEG}
     assert {study.compare_to(v) for v in study.variants()} == {None, "bare"}
+    # every noisy point goes through the default filter; the raw rows switch it off
+    from movebench.evaluation.spec import make_velocity
+    from movebench.wrappers.velocity import OracleVelocity
+    from movebench.wrappers.velocity_filter import FilteredVelocity
+    for v in study.variants():
+        if v.series == "ppc_auto":
+            assert isinstance(make_velocity(v.velocity), FilteredVelocity if any(v.coords) else OracleVelocity)
+        elif v.name.startswith("ppc_auto_raw"):
+            assert type(make_velocity(v.velocity)) is OracleVelocity and v.coords in grid
 
 
 def test_latency_study_pairs_each_method_with_bare_at_its_delay_and_timing():

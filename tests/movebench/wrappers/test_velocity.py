@@ -30,7 +30,7 @@ def test_oracle_is_the_one_step_finite_difference():
     for k in range(1, 5):
         np.testing.assert_array_equal(est[k].v, pos[k] - pos[k - 1])
         assert est[k].var == 0.0
-    assert est[0].accel is None and est[1].accel is not None
+    assert est[0].accel is None and est[1].accel is None and est[2].accel is not None
     np.testing.assert_allclose(est[3].accel, np.zeros(3), atol=1e-17)
 
 
@@ -189,3 +189,18 @@ def test_noiseless_tracker_converges_to_the_exact_velocity():
     est = feed(TrackerVelocity(sigma_p_m=0.0, seed=0), line(v, 80))
     err = [float(np.linalg.norm(e.v - v)) for e in est]
     assert err[-1] < 1e-5 * np.linalg.norm(v) and err[-1] < err[40] < err[10]
+
+
+def test_accel_variances_of_the_sources():
+    # oracle: white noise, so the second difference's variance is the two readings' sum
+    pos = line((0.004, 0.002, 0.0), 6, a=(1e-4, 0.0, 0.0))
+    est = feed(OracleVelocity(sigma_v=0.2, sigma_theta_deg=10.0, seed=2), pos)
+    assert est[1].accel is None and est[1].accel_var == 0.0
+    for k in range(2, 6):
+        assert est[k].accel_var == est[k].var + est[k - 1].var > 0.0
+    assert all(e.accel_var == 0.0 for e in feed(OracleVelocity(), pos))
+    # tracker: its posterior acceleration variance (ca), none without an acceleration (cv)
+    ca = TrackerVelocity(sigma_p_m=0.001, model="ca", seed=0)
+    e = feed(ca, line((0.004, 0.0, 0.0), 30))[-1]
+    assert e.accel_var == ca._P[2, 2] > 0.0
+    assert feed(TrackerVelocity(sigma_p_m=0.001, seed=0), line((0.004, 0.0, 0.0), 30))[-1].accel_var == 0.0
