@@ -34,13 +34,14 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
     rec = EpisodeRecorder(key, keep_trajectory=keep_trajectory)
     seg: list[np.ndarray] = []
     seg_q = seg_tcp = None
+    seg_tick: int | None = None
     last_reset = None
     success = False
     info: dict = {}
 
     def close_segment() -> None:
         if seg:
-            rec.chunk_checked(checker.check(seg_q, seg_tcp, np.array(seg)))
+            rec.chunk_checked(checker.check(seg_q, seg_tcp, np.array(seg)), reset_tick=seg_tick)
             seg.clear()
 
     try:
@@ -57,7 +58,7 @@ def run_episode(env: Any, wrapper: Any, key: EpisodeKey, checker: ChunkChecker, 
             if wrapper.last_reset_tick != last_reset:  # a chunk reset happened at this tick
                 close_segment()
                 last_reset = wrapper.last_reset_tick
-                seg_q, seg_tcp = snap.qpos_rad, snap.tcp_pos_m
+                seg_q, seg_tcp, seg_tick = snap.qpos_rad, snap.tcp_pos_m, tick
             if seg_q is not None:
                 seg.append(action)
             t0 = time.perf_counter()

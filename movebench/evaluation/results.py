@@ -314,6 +314,7 @@ class EpisodeRecorder:
         self.env_step_s: list[float] = []
         self.violations = {k: 0 for k in VIOLATION_KINDS}
         self.chunks_checked = 0
+        self._violating: list[list[Any]] = []
         self._speeds: list[float] = []
         self._accels: list[float] = []
         self._prev_vel: np.ndarray | None = None
@@ -339,18 +340,28 @@ class EpisodeRecorder:
             self._obj.append(obs.obj_pos_m.tolist())
         self.steps += 1
 
-    def chunk_checked(self, violated: dict[str, bool]) -> None:
-        """Count one executed chunk and the limits it violated (keys of :data:`VIOLATION_KINDS`)."""
+    def chunk_checked(self, violated: dict[str, bool], reset_tick: int | None = None) -> None:
+        """Count one executed chunk and the limits it violated (keys of :data:`VIOLATION_KINDS`).
+
+        A violating chunk is also listed, with the tick of the chunk reset it started at
+        (``reset_tick``: the wrapper's ``resets[i]["ready_tick"]``), in
+        ``extra["violating_chunks"]`` as ``[reset_tick, [kind, ...]]``: a violation is
+        then attributed to its reset (gate, status, fallback) in the wrapper's record.
+        """
         unknown = set(violated) - set(VIOLATION_KINDS)
         if unknown:
             raise ValueError(f"violated: unknown kinds {sorted(unknown)}, expected keys of {VIOLATION_KINDS}")
         self.chunks_checked += 1
-        for k, v in violated.items():
-            self.violations[k] += int(bool(v))
+        kinds = [k for k in VIOLATION_KINDS if violated.get(k)]
+        for k in kinds:
+            self.violations[k] += 1
+        if kinds:
+            self._violating.append([reset_tick, kinds])
 
     def _common(self, wrapper: Any) -> dict[str, Any]:
         extra: dict[str, Any] = {"target_speed_mps": float(np.mean(self._speeds)) if self._speeds else 0.0,
-                                 "target_accel_mps2": float(np.median(self._accels)) if self._accels else 0.0}
+                                 "target_accel_mps2": float(np.median(self._accels)) if self._accels else 0.0,
+                                 "violating_chunks": [list(v) for v in self._violating]}
         if self.keep_trajectory:
             extra["trajectory"] = {"tcp": self._tcp, "obj": self._obj}
         return {"steps": self.steps, "policy_calls": 0 if wrapper is None else wrapper.policy_calls,

@@ -59,6 +59,13 @@ _RINGS = ((0.0, 1), (10.0, 6), (20.0, 12), (30.0, 16))
 MARGIN_M = 0.005
 #: Control period the joint-speed gate of the cut oracle uses (s): MoveBench's 20 Hz.
 DT_S = 0.05
+#: The cut oracle also runs the IK when joint 5 is this close to 0 or pi (rad): at a
+#: wrist singularity the linearised joint increments say nothing about what the IK can
+#: follow (BC episodes whose wrist wound up there executed unreachable chunks, issue 9).
+WRIST_SINGULAR_RAD = 0.35
+#: ... and when the linearised joint path of the chunk comes this close to a joint limit
+#: (rad): the IK clips at the limit, where held-orientation steps fail.
+JOINT_LIMIT_MARGIN_RAD = 0.1
 
 
 def _fan() -> np.ndarray:
@@ -222,9 +229,12 @@ class ReachabilityRows:
         1. the exact model (:meth:`margins`): for every waypoint outside it, the inner
            ball's tangent plane at that waypoint's direction from the centre (valid for
            every waypoint: the ball is inside the reach solid);
-        2. only when the held-orientation joint increments of some step, linearised at
-           ``q0`` (``J_6^-1 [u_k; 0]``, the full 6-D Jacobian: the orientation is held),
-           exceed ``qdot_max dt`` -- near a wrist singularity: the referee's IK
+        2. only when the IK could fail inside the model -- the held-orientation joint
+           increments of some step, linearised at ``q0`` (``J_6^-1 [u_k; 0]``, the full
+           6-D Jacobian: the orientation is held), exceed ``qdot_max dt``; or joint 5 is
+           within :data:`WRIST_SINGULAR_RAD` of a wrist singularity; or the linearised
+           joint path comes within :data:`JOINT_LIMIT_MARGIN_RAD` of a joint limit --
+           the referee's IK
            (:meth:`XArm6Kinematics.check_reachable`, the same call as ``ChunkChecker``); at
            its first failing waypoint ``j`` a plane across that step's direction ``e`` at half
            its length, ``e . p <= e . p_{j-1} + |p_j - p_{j-1}| / 2`` (``p_{-1}``: the TCP);
@@ -239,6 +249,9 @@ class ReachabilityRows:
         circle_c = R @ self.circle_centre_tcp_m
         axis = R @ self.circle_axis_tcp
         kin, lim = self.kin, self.step_limit_rad
+        wrist_singular = abs(math.sin(float(q[4]))) < math.sin(WRIST_SINGULAR_RAD)
+        lo_safe = kin.q_lower[:6] + JOINT_LIMIT_MARGIN_RAD
+        hi_safe = kin.q_upper[:6] - JOINT_LIMIT_MARGIN_RAD
 
         r2 = r * r
 
@@ -255,10 +268,14 @@ class ReachabilityRows:
             rhs[:3] = steps.T
             try:                                                        # (6, k) rad per step
                 dq = np.linalg.solve(kin.jacobian(q), rhs)
-                fast = bool((np.abs(dq) > lim[:, None]).any())
+                risky = bool((np.abs(dq) > lim[:, None]).any())
             except np.linalg.LinAlgError:                               # exactly singular: check
-                fast = True
-            if not fast:
+                risky = True
+            if not risky:
+                path = q[:, None] + np.cumsum(dq, axis=1)                # linearised joint path
+                risky = (wrist_singular
+                         or bool((path < lo_safe[:, None]).any() or (path > hi_safe[:, None]).any()))
+            if not risky:
                 return _NO_ROWS
             res = kin.check_reachable(q, W)
             if res.first_failure is None:

@@ -230,7 +230,7 @@ def test_episode_recorder_collects_a_real_rollout(tmp_path):
         obs = world.snapshot(t)
         a = w.act(obs)
         if w.last_reset_tick == t and t > 0:
-            rec.chunk_checked({"vmax": bool(np.abs(a[:3]).max() > 0.05), "workspace": t == 12})
+            rec.chunk_checked({"vmax": bool(np.abs(a[:3]).max() > 0.05), "workspace": t == 12}, reset_tick=t)
         world.step(t, a)
         rec.step(obs, a, env_step_s=0.004)
     r = rec.finish(True, w, object="cube")  # chunk resets at ticks 2, 12, 22, 32
@@ -240,6 +240,7 @@ def test_episode_recorder_collects_a_real_rollout(tmp_path):
     assert len(r.extra["trajectory"]["tcp"]) == 40 and r.extra["object"] == "cube"
     assert r.extra["target_speed_mps"] == pytest.approx(0.02)      # 1 mm/step at 20 Hz
     assert r.extra["target_accel_mps2"] == 0.0                       # constant velocity
+    assert r.extra["violating_chunks"] == [[12, ["workspace"]]]       # attributed to its reset
     assert r.min_tcp_obj_dist_m == pytest.approx(min(np.linalg.norm(np.subtract(p, o)) for p, o in
                                                      zip(r.extra["trajectory"]["tcp"], r.extra["trajectory"]["obj"])))
     with ResultsFile(tmp_path / "r.jsonl", CONFIG) as f:

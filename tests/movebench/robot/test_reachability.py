@@ -199,6 +199,41 @@ def test_near_the_wrist_singularity_the_cut_halves_the_step_the_referee_cannot_f
     assert Ac[0] @ halves[0] <= bc[0] + 1e-6
 
 
+#: Executed chunks of the BC policy under ppc_auto (commit dbef8d9) that the referee rejected
+#: while the oracle, gated by joint speed alone, accepted them (status ok): a wrist 5.4 deg
+#: from its singularity with slow steps (AccelHard seed 56), and a chunk whose linearised
+#: joint-3 path runs past its 0.192 rad limit (StopAndGo seed 27).
+_SLOW_WRIST = (np.array([0.15789104998111725, 0.08728959411382675, -0.8617509007453918, 4.548116207122803,
+                         -0.0951070636510849, -4.085144519805908]),
+               np.array([-0.09537174552679062, 0.18363894522190094, 0.15874996781349182]),
+               np.array([[0.007993667226038715, -0.02931848552349564, 0.0010277295576872634],
+                         [-0.0069024670336563145, -0.004131103065145836, 0.0010710322917092357],
+                         [-0.0019519474822667705, -0.0012160039660205173, -0.0008171487616892724],
+                         [7.302828760943425e-05, -5.0230086777873365e-05, -0.002213803759651257]]))
+_JOINT3_LIMIT = (np.array([-0.4447231888771057, -0.4770500957965851, 0.008690305054187775, 1.9486262798309326,
+                           1.347568154335022, -2.388218402862549]),
+                 np.array([-0.26397019624710083, 0.08347535133361816, 0.1953524649143219]),
+                 np.array([[-0.013540364627629448, 0.0014565916368673515, 0.00113867102662328],
+                           [-0.012898850992415223, 0.0040761224749062625, 0.0022715186592981466],
+                           [-0.015115810350131391, 0.0038505250584409912, -0.0014269759416805036],
+                           [-0.017950476732974528, 0.002434210429628003, -0.007586985954615213]]))
+
+
+@pytest.mark.parametrize("case", [_SLOW_WRIST, _JOINT3_LIMIT], ids=["wrist_singular", "joint3_limit"])
+def test_cut_oracle_runs_the_ik_where_the_linearisation_cannot_vouch(kin, reach, case):
+    """Slow steps deep inside the model that the referee's IK cannot follow: the oracle cuts."""
+    q0, tcp0, steps = case
+    way = tcp0 + np.cumsum(steps, axis=0)
+    assert reach.margins(q0, way).max() < -0.3                    # deep inside the exact model
+    dq = np.linalg.solve(kin.jacobian(q0), np.vstack([np.diff(way, axis=0, prepend=kin.fk_tcp(q0)[0][None]).T,
+                                                     np.zeros((3, len(way)))]))
+    assert (np.abs(dq) < reach.step_limit_rad[:, None]).all()    # the joint-speed gate alone accepts
+    j = kin.check_reachable(q0, way).first_failure
+    assert j is not None                                          # the referee rejects
+    Ac, bc = reach.rows_and_cut(q0)[2](way)
+    assert Ac.shape == (1, 3) and Ac[0] @ way[j] > bc[0]           # cut at the failing waypoint
+
+
 def test_cut_oracle_skips_the_ik_away_from_singularities(kin, reach, monkeypatch):
     """A slow chunk far from any singularity: the joint-speed gate does not call the IK."""
     q0 = np.array(REST_ARM_QPOS)
