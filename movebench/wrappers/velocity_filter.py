@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from movebench.wrappers.velocity import VelocityEstimate, VelocitySource, cap_norm
+from movebench.wrappers.velocity import VelocityEstimate, VelocitySource, _check_pos, cap_norm
 
 #: Innovation gate, NIS = |innovation|^2 / S: (8 sigma)^2. A per-axis ``var`` spreads
 #: planar noise over three axes, so noise alone reaches a NIS of 1.5 chi2(2): this gate
@@ -41,13 +41,6 @@ GATE_NIS = 64.0
 
 _F = np.array([[1.0, 1.0], [0.0, 1.0]])
 _G = np.array([[0.5], [1.0]])
-
-
-def _check_pos(name: str, x: float, unit: str) -> float:
-    x = float(x)
-    if not (x > 0.0 and np.isfinite(x)):
-        raise ValueError(f"{name}: expected a finite value > 0 ({unit}), got {x!r}")
-    return x
 
 
 class FilteredVelocity:
@@ -81,11 +74,11 @@ class FilteredVelocity:
         if not (callable(getattr(source, "update", None)) and callable(getattr(source, "reset", None))):
             raise ValueError("source: expected a velocity source with reset(seed) and update(obj_pos_m)")
         self.source = source
-        self.jerk_std = _check_pos("jerk_std", jerk_std, "m/step^3")
-        self.accel0_std = _check_pos("accel0_std", accel0_std, "m/step^2")
-        self.gate_nis = _check_pos("gate_nis", gate_nis, "dimensionless")
+        self.jerk_std = _check_pos("jerk_std", jerk_std)
+        self.accel0_std = _check_pos("accel0_std", accel0_std)
+        self.gate_nis = _check_pos("gate_nis", gate_nis)
         cap = getattr(source, "cap_m", None) if cap_m is None else cap_m
-        self.cap_m = None if cap is None else _check_pos("cap_m", cap, "m/step")
+        self.cap_m = None if cap is None else _check_pos("cap_m", cap)
         self._Q = self.jerk_std ** 2 * (_G @ _G.T)
         self.reset()
 
