@@ -1,7 +1,7 @@
 """``movebench train``: train a learned chunk policy on demonstrations.
 
     movebench train --demos demos/ --out runs/bc --epochs 150
-    movebench train --arch flow --demos demos/ --out runs/flow
+    movebench train --arch flow --demos demos/ --out runs/flow     (resumes from runs/flow/train_state.pt)
     python -m movebench.cli.train --demos demos/MoveBench-Static-v1.h5 --out runs/bc \\
         --eval-envs Static,MovingEasy --eval-seeds 20
 
@@ -23,7 +23,14 @@ from movebench.cli.common import parse_env_ids
 from movebench.evaluation.rollout import evaluate
 from movebench.policies.bc import BCConfig
 from movebench.policies.flow import FlowConfig
-from movebench.policies.flow_training import FLOW_CURVES, FLOW_LOSS_LABEL, FlowTrainConfig, train_flow_policy
+from movebench.policies.flow_training import (
+    FLOW_CURVES,
+    FLOW_LOSS_LABEL,
+    TRAIN_STATE_FILE,
+    FlowTrainConfig,
+    TrainStateError,
+    train_flow_policy,
+)
 from movebench.policies.training import (
     POLICY_DIR,
     SUMMARY_JSON,
@@ -54,7 +61,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arch", choices=ARCHS, default="bc",
                    help="bc: the CVAE (default); flow: the flow-matching chunk policy (RTC's hook)")
     p.add_argument("--demos", nargs="+", required=True, help="trajectory .h5 files or folders of them")
-    p.add_argument("--out", required=True, help="output folder (policy/, training_curve.*, train_summary.json)")
+    p.add_argument("--out", required=True, help="output folder (policy/, training_curve.*, train_summary.json; "
+                                                "flow: train_state.pt, from which a rerun resumes)")
     p.add_argument("--epochs", type=int, default=None, help=f"default {tc.epochs} (bc), {ftc.epochs} (flow)")
     p.add_argument("--batch-size", type=int, default=tc.batch_size)
     p.add_argument("--lr", type=float, default=tc.lr, help="initial Adam learning rate")
@@ -134,7 +142,12 @@ def run(args: argparse.Namespace) -> int:
     weak_epoch = args.weak_epoch if args.weak_epoch is not None else max(1, tc.epochs // 10)
     snapshot_epochs = [weak_epoch] if weak_epoch > 0 else []
     if args.arch == "flow":
-        result: Any = train_flow_policy(episodes, config, tc, snapshot_epochs=snapshot_epochs, log=log)
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            result: Any = train_flow_policy(episodes, config, tc, snapshot_epochs=snapshot_epochs,
+                                            state_path=out / TRAIN_STATE_FILE, log=log)
+        except TrainStateError as e:
+            raise SystemExit(f"movebench train: {e}") from None
         curve_kw: dict[str, Any] = {"curves": FLOW_CURVES, "loss_label": FLOW_LOSS_LABEL,
                     "default_title": "flow-matching chunk policy training"}
     else:

@@ -14,12 +14,22 @@ Per epoch (``training_curve.csv``): the mean training loss, the validation loss 
 fixed draw of noise and times (comparable across epochs), and the translation RMSE
 (mm/step) and gripper MAE of chunks *sampled* with the policy's Euler sampler from a
 fixed noise draw on up to ``val_samples`` validation pairs: what the policy executes.
+
+Resuming (``state_path``; ``movebench train --arch flow`` keeps ``train_state.pt`` in its
+``--out``): after every epoch the model, AdamW, the schedule, both generators, the
+history and the weak snapshot are written atomically; a run started with an existing
+state file continues after its last epoch and ends with the same weights and history
+as an uninterrupted run (tested). The file records what it was trained on (configs,
+pair counts, demo seeds); a state written for anything else is refused.
 """
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,6 +37,11 @@ import torch
 from movebench.policies.encoding import MOTION_DIM, NormStats, param_count
 from movebench.policies.flow import FlowChunkPolicy, FlowConfig, VelocityField, flow_matching_loss
 from movebench.policies.training import DemoEpisode, build_dataset, normalised_pairs, split_episodes
+
+#: The resumable training state in a ``movebench train --arch flow`` output folder.
+TRAIN_STATE_FILE = "train_state.pt"
+#: Version of the state file's layout.
+TRAIN_STATE_FORMAT = "movebench-flow-train-state-v1"
 
 #: The curves ``write_curve`` draws for a flow run: (history key, legend).
 FLOW_CURVES = (("loss", "train flow-matching loss"), ("val_loss", "val flow-matching loss (fixed noise, t)"))
@@ -113,11 +128,46 @@ def _validate(model: VelocityField, f: torch.Tensor, c: torch.Tensor, noise: tor
     return out
 
 
+class TrainStateError(ValueError):
+    """A training state file that cannot be resumed here (another run's, or unreadable)."""
+
+
+def _save_state(path: Path, state: dict[str, Any]) -> None:
+    """Write ``state`` to ``path`` atomically (a killed run leaves the previous epoch's state)."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _load_state(path: Path, fingerprint: dict[str, Any]) -> dict[str, Any]:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 (any unreadable file gets the same message)
+        raise TrainStateError(f"{path}: not a readable training state ({exc}); delete it to start afresh") from None
+    if not isinstance(state, dict) or state.get("format") != TRAIN_STATE_FORMAT:
+        raise TrainStateError(f"{path}: expected format {TRAIN_STATE_FORMAT!r}; delete it to start afresh")
+    if state["fingerprint"] != fingerprint:
+        diff = sorted(k for k in fingerprint if state["fingerprint"].get(k) != fingerprint[k])
+        raise TrainStateError(f"{path}: written by another training run (differs in {', '.join(diff)}); "
+                              f"use another --out or delete it to start afresh")
+    return state
+
+
 def train_flow_policy(episodes: Sequence[DemoEpisode], config: FlowConfig = FlowConfig(),  # noqa: B008 (frozen)
                       train_config: FlowTrainConfig = FlowTrainConfig(), *,  # noqa: B008 (frozen)
                       snapshot_epochs: Iterable[int] = (),
+                      state_path: str | os.PathLike | None = None,
                       log: Callable[[str], None] | None = print) -> FlowTrainResult:
-    """Fit a :class:`~movebench.policies.flow.FlowChunkPolicy` to ``episodes`` (module docstring)."""
+    """Fit a :class:`~movebench.policies.flow.FlowChunkPolicy` to ``episodes`` (module docstring).
+
+    ``state_path``: where the resumable state is written after every epoch and, if it
+    exists, read from first (None: not resumable).
+
+    Raises
+    ------
+    TrainStateError
+        ``state_path`` holds another run's state or is unreadable.
+    """
     tc = train_config
     torch.set_num_threads(tc.threads)
     torch.manual_seed(tc.seed)
@@ -146,10 +196,24 @@ def train_flow_policy(episodes: Sequence[DemoEpisode], config: FlowConfig = Flow
             f"{len(train_rows)} / {len(val_rows)} pairs, {param_count(model)} parameters")
     history: list[dict[str, float]] = []
     snapshot_at = {int(e) for e in snapshot_epochs}
-    snapshots: dict[int, FlowChunkPolicy] = {}
-    t0 = time.perf_counter()
+    snapshot_weights: dict[int, dict[str, torch.Tensor]] = {}
+    fingerprint = {"config": asdict(config), "train_config": asdict(tc), "snapshot_epochs": sorted(snapshot_at),
+                   "episodes": len(episodes), "train_pairs": int(len(train_rows)), "val_pairs": int(len(val_rows)),
+                   "demo_seeds": sorted(int(ep.seed) for ep in episodes)}
+    state_file = None if state_path is None else Path(state_path)
+    if state_file is not None and state_file.exists():
+        state = _load_state(state_file, fingerprint)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        rng.bit_generator.state = state["numpy_rng"]
+        gen.set_state(state["torch_generator"])
+        history, snapshot_weights = state["history"], state["snapshots"]
+        if log:
+            log(f"resuming {state_file} after epoch {len(history)} of {tc.epochs}")
+    t0 = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
     model.train()
-    for epoch in range(1, tc.epochs + 1):
+    for epoch in range(len(history) + 1, tc.epochs + 1):
         order = torch.as_tensor(rng.permutation(len(train_rows)))
         total = 0.0
         for b in range(steps_per_epoch):
@@ -170,13 +234,22 @@ def train_flow_policy(episodes: Sequence[DemoEpisode], config: FlowConfig = Flow
         row["wall_s"] = time.perf_counter() - t0
         history.append(row)
         if epoch in snapshot_at:
-            early = VelocityField(config, config.feature_dim)
-            early.load_state_dict(model.state_dict())
-            snapshots[epoch] = FlowChunkPolicy(early, stats, {"epoch": epoch, "snapshot_of": "training run"})
+            snapshot_weights[epoch] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        if state_file is not None:
+            _save_state(state_file, {"format": TRAIN_STATE_FORMAT, "fingerprint": fingerprint,
+                                     "model": model.state_dict(), "optimizer": opt.state_dict(),
+                                     "scheduler": sched.state_dict(), "numpy_rng": rng.bit_generator.state,
+                                     "torch_generator": gen.get_state(), "history": history,
+                                     "snapshots": snapshot_weights})
         if log and (epoch == 1 or epoch % max(1, tc.epochs // 10) == 0 or epoch == tc.epochs):
             log(f"epoch {epoch:4d}  loss {row['loss']:.4f}  val_loss {row['val_loss']:.4f}  "
                 f"val_xyz_rmse {row['val_xyz_rmse_mm']:.2f} mm/step  val_gripper_mae {row['val_gripper_mae']:.3f}  "
                 f"{row['wall_s']:.1f} s")
+    snapshots: dict[int, FlowChunkPolicy] = {}
+    for epoch, weights in sorted(snapshot_weights.items()):
+        early = VelocityField(config, config.feature_dim)
+        early.load_state_dict(weights)
+        snapshots[epoch] = FlowChunkPolicy(early, stats, {"epoch": epoch, "snapshot_of": "training run"})
     metadata = {
         "arch": "flow", "train_config": asdict(tc),
         "episodes": len(episodes), "train_episodes": int(len(train_eps)), "val_episodes": int(len(val_eps)),

@@ -12,7 +12,7 @@ from movebench.policies.base import STATE_LAYOUT, Snapshot, StochasticChunkPolic
 from movebench.policies.bc import BCChunkPolicy, CheckpointError
 from movebench.policies.flow import FLOW_CHECKPOINT_FORMAT, FlowChunkPolicy, FlowConfig
 from movebench.policies.flow_head import FlowHead, has_flow_head
-from movebench.policies.flow_training import FlowTrainConfig, train_flow_policy
+from movebench.policies.flow_training import FlowTrainConfig, TrainStateError, train_flow_policy
 from movebench.policies.training import chunk_targets, load_episodes
 
 pytestmark = pytest.mark.sim
@@ -86,6 +86,47 @@ def test_training_is_seeded(episodes):
 
 
 # ------------------------------------------------------------------ sampling
+
+class _Stop(Exception):
+    pass
+
+
+def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_an_interrupted_training_resumes_to_the_uninterrupted_result(episodes, tmp_path):
+    tc = FlowTrainConfig(epochs=4, batch_size=16, val_fraction=0.34, seed=3)
+    full = train_flow_policy(episodes, SMALL, tc, snapshot_epochs=[1], log=None)
+    state = tmp_path / "train_state.pt"
+
+    def stop_after_epoch_2(msg: str) -> None:
+        if msg.startswith("epoch    2"):
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        train_flow_policy(episodes, SMALL, tc, snapshot_epochs=[1], state_path=state, log=stop_after_epoch_2)
+    msgs: list[str] = []
+    resumed = train_flow_policy(episodes, SMALL, tc, snapshot_epochs=[1], state_path=state, log=msgs.append)
+    assert any(m.endswith("after epoch 2 of 4") for m in msgs), msgs
+    assert not any(m.startswith(("epoch    1", "epoch    2")) for m in msgs)  # epochs 1-2 were not re-run
+
+    def drop_time(h):
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in h]
+
+    assert drop_time(resumed.history) == drop_time(full.history)
+    assert _same_weights(resumed.policy.model, full.policy.model)
+    assert _same_weights(resumed.snapshots[1].model, full.snapshots[1].model)
+    assert not _same_weights(resumed.snapshots[1].model, full.policy.model)
+    # a state written by another run (here: another epoch count, so another schedule) is refused
+    with pytest.raises(TrainStateError, match="differs in train_config"):
+        train_flow_policy(episodes, SMALL, FlowTrainConfig(epochs=5, batch_size=16, val_fraction=0.34, seed=3),
+                          snapshot_epochs=[1], state_path=state, log=None)
+    state.write_bytes(b"not a state")
+    with pytest.raises(TrainStateError, match="not a readable training state"):
+        train_flow_policy(episodes, SMALL, tc, state_path=state, log=None)
+
 
 def test_sampling_is_deterministic_under_a_seed_and_seeds_differ(trained, episodes):
     policy, _, _ = trained
@@ -214,9 +255,10 @@ def test_corrupt_flow_checkpoints_are_refused(trained, tmp_path):
 
 def test_train_cli_arch_flow_writes_policy_curve_and_summary(demo_dir, tmp_path):
     out = tmp_path / "run"
-    rc = main(["--arch", "flow", "--demos", str(demo_dir), "--out", str(out), "--epochs", "3", "--batch-size", "16",
-               "--hidden-dim", "32", "--blocks", "1", "--flow-steps", "3", "--noise-scale", "0.5",
-               "--val-fraction", "0.34", "--quiet"])
+    args = ["--arch", "flow", "--demos", str(demo_dir), "--out", str(out), "--epochs", "3", "--batch-size", "16",
+            "--hidden-dim", "32", "--blocks", "1", "--flow-steps", "3", "--noise-scale", "0.5",
+            "--val-fraction", "0.34", "--quiet"]
+    rc = main(args)
     assert rc == 0
     lines = (out / "training_curve.csv").read_text().strip().splitlines()
     assert len(lines) == 1 + 3
@@ -229,6 +271,13 @@ def test_train_cli_arch_flow_writes_policy_curve_and_summary(demo_dir, tmp_path)
     assert isinstance(policy, FlowChunkPolicy) and policy.config.hidden_dim == 32 and policy.flow_steps == 3
     assert policy.noise_scale == 0.5
     assert FlowChunkPolicy.load(out / "policy_weak").metadata["epoch"] == 1
+    assert (out / "train_state.pt").is_file()
+    # the same command again resumes after its last epoch: no training, the same policy
+    first = (out / "policy" / "model.pt").read_bytes()
+    assert main(args) == 0
+    assert (out / "policy" / "model.pt").read_bytes() == first
+    with pytest.raises(SystemExit, match=r"train_state.pt: written by another training run \(differs in train_config\)"):
+        main([*args[:args.index("--epochs") + 1], "4", *args[args.index("--epochs") + 2:]])
 
 
 def test_train_cli_refuses_flags_of_the_other_arch(demo_dir):
