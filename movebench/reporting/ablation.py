@@ -39,6 +39,7 @@ from movebench.reporting.report import (
     DYN_ONLY,
     ENV_COLUMNS,
     FALLBACK_STATUSES,
+    FAMILIES,
     SOLVER_OUTCOMES,
     STATIC_ENV,
     md_table,
@@ -58,8 +59,14 @@ SWEEP_PLOT_NAME = "sweep.png"
 
 
 def _columns(envs: set[str]) -> list[tuple[str, tuple[str, ...]]]:
+    """Per-env columns, then the motion families (paper Fig. 4a) with at least two envs present, pooled,
+    then Dyn.Only and All."""
     cols = [(label, (e,)) for label, e in ENV_COLUMNS if e in envs]
     cols += [(e, (e,)) for e in sorted(envs - set(ALL_ENVS))]
+    for label, fam in FAMILIES:
+        present = tuple(e for e in fam if e in envs)
+        if len(present) >= 2:
+            cols.append((label, present))
     cols.append((DYN_ONLY, tuple(sorted(e for e in envs if e != STATIC_ENV))))
     cols.append((ALL, tuple(sorted(envs))))
     return cols

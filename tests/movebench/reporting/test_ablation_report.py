@@ -218,3 +218,24 @@ def test_pace_and_nu_gate_table_counts_resets_per_env():
     assert pace["alpha_p50"] == pytest.approx(1.5) and pace["alpha_ge2_share"] == pytest.approx(0.5)
     md = render_ablation_markdown(rep)
     assert "| full | 8 | 1.50 | 3.00 | 50.0 | 37.5 | 75.0 |" in md
+
+
+def test_family_columns_pool_their_envs_and_pair_like_the_others():
+    # Uniform (Moving E/M/H): two of its envs present -> a pooled column; Irregular has one -> none
+    envs = ("MoveBench-MovingEasy-v1", "MoveBench-MovingHard-v1", "MoveBench-Teleport-v1")
+    wins = {"a": {(envs[0], 0), (envs[0], 1), (envs[1], 0)}, "b": {(envs[0], 0)}}
+
+    def results(name):
+        recs = [EpisodeRecord(EpisodeKey(e, "scripted", "ppc_closed", s), success=(e, s) in wins[name], steps=50)
+                for e in envs for s in range(2)]
+        return VariantResults(name, recs, "ppc_closed", None, [])
+
+    rep = build_ablation_report([results("a"), results("b")], reference="a")
+    assert rep["columns"] == ["Moving E", "Moving H", "Teleport", "Uniform", DYN_ONLY, ALL]
+    assert rep["column_envs"]["Uniform"] == list(envs[:2])
+    u = row(rep, "b")["success"]["Uniform"]
+    assert (u["k"], u["n"]) == (1, 4)
+    m = row(rep, "b")["mcnemar_vs_reference"]["Uniform"]
+    assert (m["n"], m["a_only"], m["b_only"], m["points"]) == (4, 0, 2, -50.0)
+    md = render_ablation_markdown(rep)
+    assert "| Teleport | Uniform | Dyn.Only | All |" in md and "| 25.0 [1–81] |" in md  # pooled: one decimal
