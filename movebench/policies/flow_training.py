@@ -20,7 +20,7 @@ Resuming (``state_path``; ``movebench train --arch flow`` keeps ``train_state.pt
 history and the weak snapshot are written atomically; a run started with an existing
 state file continues after its last epoch and ends with the same weights and history
 as an uninterrupted run (tested). The file records what it was trained on (configs,
-pair counts, demo seeds); a state written for anything else is refused.
+pair counts, every demo's env and seed); a state written for anything else is refused.
 """
 from __future__ import annotations
 
@@ -199,7 +199,7 @@ def train_flow_policy(episodes: Sequence[DemoEpisode], config: FlowConfig = Flow
     snapshot_weights: dict[int, dict[str, torch.Tensor]] = {}
     fingerprint = {"config": asdict(config), "train_config": asdict(tc), "snapshot_epochs": sorted(snapshot_at),
                    "episodes": len(episodes), "train_pairs": int(len(train_rows)), "val_pairs": int(len(val_rows)),
-                   "demo_seeds": sorted(int(ep.seed) for ep in episodes)}
+                   "demos": sorted((ep.env_id, int(ep.seed)) for ep in episodes)}
     state_file = None if state_path is None else Path(state_path)
     if state_file is not None and state_file.exists():
         state = _load_state(state_file, fingerprint)
