@@ -16,7 +16,7 @@ from movebench.wrappers import FLOW_ONLY_WRAPPERS, WRAPPER_NAMES
 from movebench.wrappers.velocity import V_MAX_MPS
 
 #: ``--wrappers all``: every wrapper in the report's order but those that need a flow
-#: policy (``rtc``: name it explicitly). BID still needs a policy with ``sample_chunks``.
+#: policy (``rtc``, ``rtc_ppc``: name them explicitly). BID still needs a policy with ``sample_chunks``.
 ALL_WRAPPERS: tuple[str, ...] = tuple(w for w in WRAPPER_NAMES if w not in FLOW_ONLY_WRAPPERS)
 #: Every name ``--wrappers`` accepts.
 KNOWN_WRAPPERS: tuple[str, ...] = WRAPPER_NAMES
@@ -27,7 +27,7 @@ FLAGS: dict[str, str] = {"policy": "--policy", "wrappers": "--wrappers", "envs":
                          "seed_offset": "--seed-offset", "delay_steps": "--delay", "timing": "--timing",
                          "velocity": "--velocity", "max_steps": "--max-steps", "ppc": "--ppc",
                          "v_max_mps": "--v-max-mps", "async_blend": "--async", "rtc": "--rtc",
-                         "feed_forward": "--feed-forward"}
+                         "rtc_ppc": "--rtc-ppc", "feed_forward": "--feed-forward"}
 
 #: The ``--ppc`` study switches (issue 11), listed in its help; docs/wrapper.md and
 #: docs/derivation.md define them.
@@ -86,6 +86,9 @@ def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = 
                         "(docs/wrapper.md 'Async blending')")
     p.add_argument("--rtc", default="", metavar="KEY=VALUE,...",
                    help="rtc options, e.g. 'schedule=linear,max_guidance_weight=10' (docs/wrapper.md 'RTC')")
+    p.add_argument("--rtc-ppc", dest="rtc_ppc", default="", metavar="KEY=VALUE,...",
+                   help="rtc_ppc options (RTC's mask and clip, and guide=executed|raw), e.g. 'guide=raw' "
+                        "(docs/wrapper.md 'RTC + PPC'); its PPC options come from --ppc")
     p.add_argument("--feed-forward", dest="feed_forward", default="", metavar="KEY=VALUE,...",
                    help="feed_forward options, e.g. 'catch_up=false' (docs/wrapper.md 'Naive feed-forward')")
     p.add_argument("--max-steps", type=int, default=MAX_STEPS, help="env steps per episode")

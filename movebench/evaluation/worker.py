@@ -113,10 +113,11 @@ def build_wrapper(name: str, policy: Any, spec: EvalSpec, kin: Any):
     compare on the same signals.
     """
     kwargs: dict[str, Any] = {"delay_steps": spec.delay_steps, "timing": spec.timing}
-    if name.startswith("ppc_") or name == "feed_forward":
+    ppc = name.startswith("ppc_") or name == "rtc_ppc"
+    if ppc or name == "feed_forward":
         kwargs["velocity"] = make_velocity(spec.velocity)
         kwargs["config"] = ppc_config(spec.ppc)
-    if name.startswith("ppc_"):
+    if ppc:
         kwargs["jacobian_fn"] = kin.jacobian_pos
     kwargs.update(wrapper_options(name, spec))
     try:

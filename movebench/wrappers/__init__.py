@@ -17,6 +17,7 @@ name               method                                      file
 ``ppc_closed``,    PPC (``ppc_opt.PPC``) in that mode           ``ppc_adapter.py``
 ``ppc_qp``,
 ``ppc_auto``
+``rtc_ppc``        RTC sampling, then PPC auto (flow only)     ``rtc_ppc.py``
 =================  ==========================================  =====================
 
 :func:`make_wrapper` builds one by name; :func:`parse_wrapper_options` reads the
@@ -37,14 +38,15 @@ from movebench.wrappers.feed_forward import FeedForwardWrapper
 from movebench.wrappers.open_loop import OpenLoopWrapper
 from movebench.wrappers.ppc_adapter import PPCWrapper
 from movebench.wrappers.rtc import RTCWrapper
+from movebench.wrappers.rtc_ppc import RTCPPCWrapper
 
 #: Wrapper names accepted by :func:`make_wrapper`, in the protocol's (and the report's) order:
-#: the bare policy, the latency/chunking baselines, the naive feed-forward, then PPC.
+#: the bare policy, the latency/chunking baselines, the naive feed-forward, then PPC (and RTC + PPC).
 WRAPPER_NAMES: tuple[str, ...] = ("open_loop", "act_te", "bid", "fast_reinfer", "async_blend", "rtc", "feed_forward",
-                                  "ppc_closed", "ppc_qp", "ppc_auto")
+                                  "ppc_closed", "ppc_qp", "ppc_auto", "rtc_ppc")
 #: Wrappers that need a flow-matching policy (a velocity field to guide): named explicitly,
 #: never part of ``--wrappers all`` (which every chunk policy with ``sample_chunks`` runs).
-FLOW_ONLY_WRAPPERS: tuple[str, ...] = ("rtc",)
+FLOW_ONLY_WRAPPERS: tuple[str, ...] = ("rtc", "rtc_ppc")
 
 #: Options each configurable wrapper takes as ``KEY=VALUE`` (:func:`parse_wrapper_options`):
 #: constructor keyword -> (type, whether ``none`` is allowed).
@@ -54,6 +56,8 @@ WRAPPER_OPTIONS: dict[str, dict[str, tuple[type, bool]]] = {
                     "similarity_atol_deg": (float, True)},
     "rtc": {"horizon": (int, False), "prefix_attention_horizon": (int, True), "schedule": (str, False),
             "max_guidance_weight": (float, False)},
+    "rtc_ppc": {"prefix_attention_horizon": (int, True), "schedule": (str, False),
+                "max_guidance_weight": (float, False), "guide": (str, False)},
     "feed_forward": {"horizon": (int, False), "use_accel": (bool, False), "latency_lead": (bool, False),
                      "catch_up": (bool, False), "gates": (bool, False), "sim_velocity_gate": (bool, False)},
 }
@@ -116,7 +120,7 @@ def make_wrapper(name: str, policy: Any, **kwargs: Any) -> ChunkWrapper:
     """Build the wrapper ``name`` around ``policy``.
 
     ``kwargs`` go to the wrapper's constructor (e.g. ``delay_steps``; for PPC
-    ``velocity`` (required), ``config``, ``jacobian_fn``; for ``feed_forward``
+    ``velocity`` (required), ``config``, ``jacobian_fn`` (also ``rtc_ppc``); for ``feed_forward``
     ``velocity`` (default: the oracle) and ``config``).
     """
     simple = {"open_loop": OpenLoopWrapper, "act_te": ACTTemporalEnsembleWrapper,
@@ -124,9 +128,11 @@ def make_wrapper(name: str, policy: Any, **kwargs: Any) -> ChunkWrapper:
               "async_blend": AsyncBlendWrapper, "feed_forward": FeedForwardWrapper, "rtc": RTCWrapper}
     if name in simple:
         return simple[name](policy, **kwargs)
-    if name in ("ppc_closed", "ppc_qp", "ppc_auto"):
+    if name in ("ppc_closed", "ppc_qp", "ppc_auto", "rtc_ppc"):
         if "velocity" not in kwargs:
             raise ValueError(f"make_wrapper({name!r}): a velocity source is required (velocity=...)")
+        if name == "rtc_ppc":
+            return RTCPPCWrapper(policy, **kwargs)
         return PPCWrapper(policy, mode=name[4:], **kwargs)
     raise ValueError(f"wrapper: expected one of {WRAPPER_NAMES}, got {name!r}")
 
@@ -136,6 +142,7 @@ __all__ = [
     "WRAPPER_OPTIONS",
     "FLOW_ONLY_WRAPPERS",
     "RTCWrapper",
+    "RTCPPCWrapper",
     "ACTTemporalEnsembleWrapper",
     "AsyncBlendWrapper",
     "BidirectionalDecodingWrapper",

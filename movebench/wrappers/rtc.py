@@ -156,6 +156,80 @@ def guided_sample(policy: Any, obs: Snapshot, target: np.ndarray, weights: np.nd
     return policy.from_model_space(x)[0]
 
 
+def check_rtc_settings(chunk_size: int, horizon: int, prefix_attention_horizon: int | None, schedule: str,
+                       max_guidance_weight: float) -> tuple[int, str, float]:
+    """Validated ``(prefix_attention_horizon, schedule, max_guidance_weight)`` of an RTC executor.
+
+    ``prefix_attention_horizon=None`` is the reference's ``chunk_size - horizon``.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting: a horizon outside ``[0, chunk_size]`` rows, an unknown
+        schedule, a guidance clip that is not a finite number ``>= 0``.
+    """
+    pah = chunk_size - horizon if prefix_attention_horizon is None else prefix_attention_horizon
+    if isinstance(pah, bool) or not isinstance(pah, (int, np.integer)) or not 0 <= pah <= chunk_size:
+        raise ValueError(f"prefix_attention_horizon: expected an int in [0, {chunk_size}] (chunk rows), "
+                         f"got {prefix_attention_horizon!r}")
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule: expected one of {SCHEDULES}, got {schedule!r}")
+    beta = float(max_guidance_weight)
+    if not (math.isfinite(beta) and beta >= 0.0):
+        raise ValueError(f"max_guidance_weight: expected a finite weight >= 0, got {max_guidance_weight!r}")
+    return int(pah), schedule, beta
+
+
+def rtc_query(policy: Any, obs: Snapshot, prev: tuple[int, np.ndarray] | None, *, delay_steps: int, timing: str,
+              plan_end_tick: int, prefix_attention_horizon: int, schedule: str,
+              max_guidance_weight: float) -> tuple[np.ndarray, dict[str, Any]]:
+    """One RTC policy call issued at ``obs.tick``: the inpainted chunk and its record fields.
+
+    Parameters
+    ----------
+    policy : FlowChunkPolicy
+    obs : Snapshot
+        The observation of the call.
+    prev : (int, (n, 7) array) or None
+        The previous chunk: the tick its row 0 is for, and its rows (per-step actions).
+        None: plain sampling (the first call of an episode).
+    delay_steps, timing :
+        The latency model's ``d`` and row timing (row 0 of the new chunk is for
+        ``obs.tick`` under ``"drop"``, ``obs.tick + d`` under ``"shift"``).
+    plan_end_tick : int
+        First tick the executing plan has no row for: the frozen prefix is the new
+        chunk's rows for ticks ``[row 0, min(obs.tick + d, plan_end_tick))``.
+    prefix_attention_horizon, schedule, max_guidance_weight :
+        The mask's end (rows), its schedule and the guidance clip ``beta``
+        (:func:`check_rtc_settings`); the end is clipped to the rows ``prev`` has left.
+
+    Returns
+    -------
+    chunk : (T, 7) array
+        Its frozen rows equal ``prev``'s rows for those ticks exactly.
+    info : dict
+        ``frozen_rows`` and ``guided_rows`` (rows with a non-zero mask weight).
+    """
+    T = policy.chunk_size
+    if prev is None:
+        return check_chunk(policy.predict_chunk(obs), T, type(policy).__name__), {"frozen_rows": 0, "guided_rows": 0}
+    d = int(delay_steps)
+    row0 = obs.tick if timing == "drop" else obs.tick + d  # LatencyModel.issue's row0_tick
+    ready = obs.tick + d
+    prev_row0, rows = prev
+    offset = row0 - prev_row0
+    left = int(min(T, max(0, rows.shape[0] - offset)))  # previous rows for ticks >= row0
+    target = np.zeros((T, rows.shape[1]))
+    target[:left] = rows[offset:offset + left]
+    # frozen: the rows for ticks [row0, ready) the current plan executes anyway
+    frozen = int(min(left, max(0, min(ready, plan_end_tick) - row0)))
+    end = min(prefix_attention_horizon, left)
+    w = prefix_weights(frozen, end, T, schedule)
+    chunk = guided_sample(policy, obs, target, w, max_guidance_weight)
+    chunk[:frozen] = target[:frozen]
+    return check_chunk(chunk, T, type(policy).__name__), {"frozen_rows": frozen, "guided_rows": int(np.count_nonzero(w))}
+
+
 class RTCWrapper(PlanWrapper):
     """Real-Time Chunking on a flow-matching chunk policy (module docstring).
 
@@ -194,18 +268,8 @@ class RTCWrapper(PlanWrapper):
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon: expected an int >= 1 (env steps per chunk), got {horizon!r}")
         self.horizon = min(int(horizon), self.chunk_size)
-        pah = self.chunk_size - self.horizon if prefix_attention_horizon is None else prefix_attention_horizon
-        if isinstance(pah, bool) or not isinstance(pah, (int, np.integer)) or not 0 <= pah <= self.chunk_size:
-            raise ValueError(f"prefix_attention_horizon: expected an int in [0, {self.chunk_size}] (chunk rows), "
-                             f"got {prefix_attention_horizon!r}")
-        self.prefix_attention_horizon = int(pah)
-        if schedule not in SCHEDULES:
-            raise ValueError(f"schedule: expected one of {SCHEDULES}, got {schedule!r}")
-        self.schedule = schedule
-        beta = float(max_guidance_weight)
-        if not (math.isfinite(beta) and beta >= 0.0):
-            raise ValueError(f"max_guidance_weight: expected a finite weight >= 0, got {max_guidance_weight!r}")
-        self.max_guidance_weight = beta
+        self.prefix_attention_horizon, self.schedule, self.max_guidance_weight = check_rtc_settings(
+            self.chunk_size, self.horizon, prefix_attention_horizon, schedule, max_guidance_weight)
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "horizon": self.horizon, "prefix_attention_horizon": self.prefix_attention_horizon,
@@ -217,27 +281,12 @@ class RTCWrapper(PlanWrapper):
         self._query_info: dict[str, Any] = {}
 
     def _query(self, obs: Snapshot) -> np.ndarray:
-        d = self.delay_steps
-        row0 = obs.tick if self.latency.timing == "drop" else obs.tick + d  # LatencyModel.issue's row0_tick
-        ready = obs.tick + d
-        T = self.chunk_size
-        if self._prev is None:
-            self._query_info = {"frozen_rows": 0, "guided_rows": 0}
-            return check_chunk(self.policy.predict_chunk(obs), T, type(self.policy).__name__)
-        prev_row0, prev = self._prev
-        offset = row0 - prev_row0
-        left = max(0, T - offset)  # previous chunk's rows for ticks >= row0
-        target = np.zeros((T, prev.shape[1]))
-        target[:left] = prev[offset:offset + left]
-        # frozen: the rows for ticks [row0, ready) the current plan executes anyway
-        plan_end = self._plan_start + self._plan.shape[0]
-        frozen = int(min(left, max(0, min(ready, plan_end) - row0)))
-        end = min(self.prefix_attention_horizon, left)
-        w = prefix_weights(frozen, end, T, self.schedule)
-        chunk = guided_sample(self.policy, obs, target, w, self.max_guidance_weight)
-        chunk[:frozen] = target[:frozen]
-        self._query_info = {"frozen_rows": frozen, "guided_rows": int(np.count_nonzero(w))}
-        return check_chunk(chunk, T, type(self.policy).__name__)
+        chunk, self._query_info = rtc_query(
+            self.policy, obs, self._prev, delay_steps=self.delay_steps, timing=self.latency.timing,
+            plan_end_tick=self._plan_start + self._plan.shape[0],
+            prefix_attention_horizon=self.prefix_attention_horizon, schedule=self.schedule,
+            max_guidance_weight=self.max_guidance_weight)
+        return chunk
 
     def _plan_rows(self, chunk: np.ndarray, stale: int, pending: PendingChunk,
                    obs: Snapshot) -> tuple[np.ndarray, dict[str, Any]]:

@@ -12,7 +12,7 @@ from movebench.wrappers import WRAPPER_NAMES, AsyncBlendWrapper, FeedForwardWrap
 
 def test_names_in_protocol_order():
     assert WRAPPER_NAMES == ("open_loop", "act_te", "bid", "fast_reinfer", "async_blend", "rtc", "feed_forward",
-                             "ppc_closed", "ppc_qp", "ppc_auto")
+                             "ppc_closed", "ppc_qp", "ppc_auto", "rtc_ppc")
     assert WRAPPER_ORDER == WRAPPER_NAMES  # the report's row order
 
 
@@ -34,6 +34,7 @@ def test_parse_wrapper_options():
     ("feed_forward", "catch_up=yes", "catch_up: expected a bool"),
     ("feed_forward", "horizon=none", "horizon: expected a int"),
     ("open_loop", "horizon=5", "takes none"),
+    ("rtc_ppc", "horizon=8", "'horizon' is not an option"),  # PPC's window is the horizon
 ])
 def test_bad_options_name_the_wrapper_and_option(name, text, msg):
     with pytest.raises(ValueError, match=msg):

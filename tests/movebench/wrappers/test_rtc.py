@@ -9,13 +9,9 @@ from point_world import LinePolicy
 
 from movebench.policies.base import Snapshot
 from movebench.policies.bc import BCChunkPolicy
-from movebench.policies.flow import FlowConfig
-from movebench.policies.flow_training import FlowTrainConfig, train_flow_policy
-from movebench.policies.training import load_episodes
 from movebench.wrappers.open_loop import OpenLoopWrapper
 from movebench.wrappers.rtc import RTCWrapper, guidance_weight, guided_sample, prefix_weights
 
-ENV_ID = "MoveBench-Static-v1"
 INSTRUCTION = "Pick up the tomato soup can."
 
 
@@ -55,12 +51,9 @@ def test_guidance_weight_is_the_papers_clipped_weight():
 
 
 @pytest.fixture(scope="module")
-def policy(make_demo_dir):
-    """A small flow policy trained on three real Static demonstrations."""
-    episodes = load_episodes([make_demo_dir([ENV_ID], 3)])
-    cfg = FlowConfig(hidden_dim=64, blocks=2, obs_layers=1, time_embed_dim=16, flow_steps=5)
-    tc = FlowTrainConfig(epochs=40, batch_size=16, lr=3e-3, val_fraction=0.0, seed=1)
-    return train_flow_policy(episodes, cfg, tc, log=None).policy
+def policy(flow_policy):
+    """The small flow policy of ``conftest.flow_policy`` (three real Static demonstrations)."""
+    return flow_policy
 
 
 def _rollout(wrapper, ticks: int = 46, seed: int = 3, v_obj=(0.002, 0.0, 0.0)):
