@@ -26,7 +26,7 @@ KNOWN_WRAPPERS: tuple[str, ...] = WRAPPER_NAMES
 FLAGS: dict[str, str] = {"policy": "--policy", "wrappers": "--wrappers", "envs": "--envs", "trials": "--trials",
                          "seed_offset": "--seed-offset", "delay_steps": "--delay", "timing": "--timing",
                          "velocity": "--velocity", "max_steps": "--max-steps", "ppc": "--ppc",
-                         "v_max_mps": "--v-max-mps", "async_blend": "--async", "rtc": "--rtc",
+                         "v_max_mps": "--v-max-mps", "async_blend": "--async", "bid": "--bid", "rtc": "--rtc",
                          "rtc_ppc": "--rtc-ppc", "feed_forward": "--feed-forward"}
 
 #: The ``--ppc`` study switches (issue 11), listed in its help; docs/wrapper.md and
@@ -84,6 +84,9 @@ def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = 
     p.add_argument("--async", dest="async_blend", default="", metavar="KEY=VALUE,...",
                    help="async_blend options, e.g. 'aggregate_fn_name=average,chunk_size_threshold=0.3' "
                         "(docs/wrapper.md 'Async blending')")
+    p.add_argument("--bid", default="", metavar="KEY=VALUE,...",
+                   help="bid options, e.g. 'noise_scale=0.5' (the temperature of BID's draws on a flow policy; "
+                        "docs/evaluation.md 'BID')")
     p.add_argument("--rtc", default="", metavar="KEY=VALUE,...",
                    help="rtc options, e.g. 'schedule=linear,max_guidance_weight=10' (docs/wrapper.md 'RTC')")
     p.add_argument("--rtc-ppc", dest="rtc_ppc", default="", metavar="KEY=VALUE,...",

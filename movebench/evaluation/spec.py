@@ -106,7 +106,7 @@ class EvalSpec:
         other than the default is written into ``velocity`` and ``ppc`` as
         ``v_max_mps=...`` (:func:`with_v_max`); giving ``v_max_mps`` there with another
         value is refused.
-    async_blend, rtc, rtc_ppc, feed_forward : str
+    async_blend, bid, rtc, rtc_ppc, feed_forward : str
         That wrapper's options, ``"key=value,..."``
         (:func:`movebench.wrappers.parse_wrapper_options`; empty: its defaults), e.g.
         ``async_blend="aggregate_fn_name=average,chunk_size_threshold=0.3"``.
@@ -125,6 +125,7 @@ class EvalSpec:
     ppc: str = ""
     v_max_mps: float = V_MAX_MPS
     async_blend: str = ""
+    bid: str = ""
     rtc: str = ""
     rtc_ppc: str = ""
     feed_forward: str = ""

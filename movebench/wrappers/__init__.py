@@ -54,6 +54,8 @@ WRAPPER_OPTIONS: dict[str, dict[str, tuple[type, bool]]] = {
     "async_blend": {"chunk_size_threshold": (float, False), "aggregate_fn_name": (str, False),
                     "actions_per_chunk": (int, True), "gripper_aggregate": (str, True),
                     "similarity_atol_deg": (float, True)},
+    "bid": {"noise_scale": (float, True), "n_samples": (int, False), "overlap": (int, False),
+            "num_mode": (int, False)},
     "rtc": {"horizon": (int, False), "prefix_attention_horizon": (int, True), "schedule": (str, False),
             "max_guidance_weight": (float, False)},
     "rtc_ppc": {"prefix_attention_horizon": (int, True), "schedule": (str, False),

@@ -33,7 +33,12 @@ This follows the reference code (``YuejiangLIU/bid_diffusion``,
   latency the stale rows are never executed) of the raw 7-D actions, as the reference
   code uses unnormalised actions;
 * one sampling call (``N`` draws in one batch, plus the weak policy's) counts as one
-  policy call and costs the same latency as any other call.
+  policy call and costs the same latency as any other call;
+* ``noise_scale`` (optional) is the sampling temperature of BID's draws on a flow
+  policy (``FlowChunkPolicy.noise_scale``, ``x_0 = noise_scale * eps``) for its calls
+  only: a policy shipped at temperature 0 (deterministic, the shipped flow checkpoint)
+  gives ``N`` identical draws and BID nothing to choose between; the policy's other
+  users (and its own default) are unchanged.
 """
 from __future__ import annotations
 
@@ -138,6 +143,9 @@ class BidirectionalDecodingWrapper(PlanWrapper):
         Source of negative samples (same chunk size).
     delay_steps : int
         Inference latency (env steps).
+    noise_scale : float, optional
+        Temperature of BID's draws (a policy with a ``noise_scale`` attribute, e.g.
+        :class:`movebench.policies.flow.FlowChunkPolicy`); None: the policy's own.
     """
 
     name = "bid"
@@ -145,7 +153,7 @@ class BidirectionalDecodingWrapper(PlanWrapper):
     def __init__(self, policy: StochasticChunkPolicy, *, n_samples: int = N_SAMPLES, horizon: int = HORIZON_CAP,
                  overlap: int = OVERLAP, decay: float = DECAY, num_mode: int = NUM_MODE,
                  weak_policy: StochasticChunkPolicy | None = None, delay_steps: int = DEFAULT_DELAY_STEPS, timing: str = DEFAULT_TIMING,
-                 initial_gripper: float = OPEN_GRIPPER) -> None:
+                 initial_gripper: float = OPEN_GRIPPER, noise_scale: float | None = None) -> None:
         super().__init__(policy, delay_steps=delay_steps, timing=timing, initial_gripper=initial_gripper)
         if not callable(getattr(policy, "sample_chunks", None)):
             raise ValueError(f"policy: BID needs a stochastic policy with sample_chunks(obs, n, rng); "
@@ -161,6 +169,13 @@ class BidirectionalDecodingWrapper(PlanWrapper):
             if chunk_size_of(weak_policy) != self.chunk_size:
                 raise ValueError(f"weak_policy.chunk_size: expected {self.chunk_size} (the policy's), "
                                  f"got {weak_policy.chunk_size}")
+        if noise_scale is not None:
+            if not isinstance(getattr(policy, "noise_scale", None), float):
+                raise ValueError(f"noise_scale: {type(policy).__name__} has no sampling temperature "
+                                 f"(a flow policy's noise_scale); leave it None")
+            if not (np.isfinite(noise_scale) and noise_scale >= 0.0):
+                raise ValueError(f"noise_scale: expected a finite temperature >= 0, got {noise_scale!r}")
+        self.noise_scale = None if noise_scale is None else float(noise_scale)
         self.n_samples = int(n_samples)
         self.horizon = min(int(horizon), self.chunk_size)
         self.overlap = int(overlap)
@@ -170,7 +185,8 @@ class BidirectionalDecodingWrapper(PlanWrapper):
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "n_samples": self.n_samples, "horizon": self.horizon, "overlap": self.overlap,
-                "decay": self.decay, "num_mode": self.num_mode, "weak_policy": self.weak_policy is not None}
+                "decay": self.decay, "num_mode": self.num_mode, "weak_policy": self.weak_policy is not None,
+                "noise_scale": self.noise_scale}
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -184,8 +200,15 @@ class BidirectionalDecodingWrapper(PlanWrapper):
 
     def _query(self, obs: Snapshot) -> np.ndarray:
         who = type(self.policy).__name__
-        draws = check_chunks(self.policy.sample_chunks(obs, self.n_samples, self._rng),
-                             self.n_samples, self.chunk_size, who)
+        own = getattr(self.policy, "noise_scale", None)
+        if self.noise_scale is not None:
+            self.policy.noise_scale = self.noise_scale
+        try:
+            draws = check_chunks(self.policy.sample_chunks(obs, self.n_samples, self._rng),
+                                 self.n_samples, self.chunk_size, who)
+        finally:
+            if self.noise_scale is not None:
+                self.policy.noise_scale = own
         if self.weak_policy is not None:
             weak = check_chunks(self.weak_policy.sample_chunks(obs, self.n_samples, self._rng),
                                 self.n_samples, self.chunk_size, type(self.weak_policy).__name__)

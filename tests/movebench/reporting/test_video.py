@@ -357,7 +357,7 @@ def test_eval_and_video_share_every_episode_flag():
     add_episode_args(episode)
     flags = {s for a in episode._actions for s in a.option_strings} - {"-h", "--help"}
     assert flags == {"--policy", "--wrappers", "--delay", "--timing", "--velocity", "--ppc", "--v-max-mps",
-                     "--async", "--rtc", "--rtc-ppc", "--feed-forward", "--max-steps", "--no-trajectory"}
+                     "--async", "--bid", "--rtc", "--rtc-ppc", "--feed-forward", "--max-steps", "--no-trajectory"}
     parser = build_parser()
     ev = parser.parse_args(["eval", *EPISODE_ARGV, "--envs", "MovingHard", "--trials", "1", "--out", "x"])
     vid = parser.parse_args(["video", *EPISODE_ARGV, "--env", "MovingHard", "--seed", "4", "--out", "y"])

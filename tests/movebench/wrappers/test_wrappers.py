@@ -9,6 +9,7 @@ PPC adapter runs the real ``ppc_opt.PPC``.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -365,6 +366,31 @@ def test_bid_wrapper_is_seeded_and_needs_a_stochastic_policy():
     assert d0["resets"][0]["overlap_rows"] == 0 and d0["resets"][1]["overlap_rows"] == 4
     with pytest.raises(ValueError, match="sample_chunks"):
         BidirectionalDecodingWrapper(LinePolicy())
+
+
+def test_bid_noise_scale_is_the_temperature_of_its_own_draws_only():
+    from movebench.policies.bc import BCChunkPolicy
+
+    policy = BCChunkPolicy.load("checkpoints/flow_movebench")  # shipped at temperature 0
+    assert policy.noise_scale == 0.0
+    snap = dataclasses.replace(PointWorld().snapshot(0), instruction="Pick up the jar.")
+
+    def draws(**kw):
+        w = BidirectionalDecodingWrapper(policy, **kw)
+        w.reset(3)
+        return w._query(snap)
+
+    same = draws()
+    assert all(np.array_equal(same[0], c) for c in same[1:])  # nothing for BID to choose between
+    warm = draws(noise_scale=0.5)
+    assert not np.array_equal(warm[0], warm[1])
+    np.testing.assert_array_equal(warm, draws(noise_scale=0.5))  # seeded
+    assert policy.noise_scale == 0.0  # the policy's own temperature is restored
+    assert BidirectionalDecodingWrapper(policy, noise_scale=0.5).config()["noise_scale"] == 0.5
+    with pytest.raises(ValueError, match="noise_scale: NoisyLinePolicy has no sampling temperature"):
+        BidirectionalDecodingWrapper(NoisyLinePolicy(noise_m=0.01), noise_scale=0.5)
+    with pytest.raises(ValueError, match="noise_scale: expected a finite temperature"):
+        BidirectionalDecodingWrapper(policy, noise_scale=-1.0)
 
 
 def test_bid_is_more_coherent_than_open_loop_on_a_noisy_policy():
