@@ -131,6 +131,20 @@ def _latency() -> list[Variant]:
     return out
 
 
+#: Latency sweep of issue 10 (flow policies): delays (env steps) and the methods compared.
+FLOW_LATENCY_DELAYS: tuple[int, ...] = (0, 2, 4, 6)
+FLOW_LATENCY_WRAPPERS: tuple[str, ...] = ("open_loop", "async_blend", "rtc", "ppc_auto", "rtc_ppc")
+
+
+def _latency_flow() -> list[Variant]:
+    # The timing is the user's --timing (shift by default): with MoveBench's delta actions
+    # a flow policy that front-loads its correction fails under drop (docs/wrapper.md
+    # "RTC + PPC"), so each timing is its own run, paired within it.
+    return [Variant(f"{w}_d{d}", w, delay_steps=d, series=w, coords=(float(d),),
+                    compare_to=None if w == "open_loop" else f"open_loop_d{d}")
+            for d in FLOW_LATENCY_DELAYS for w in FLOW_LATENCY_WRAPPERS]
+
+
 def _sweep(wrapper: str, key: str, values: Sequence[float], default: float) -> list[Variant]:
     """``wrapper`` with PPCConfig field ``key`` at each value, paired against the default value."""
     def name(x: float) -> str:
@@ -210,6 +224,9 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
     Study("latency", "bare, fast re-inference and PPC auto at delay 0..8 under shift and drop timing",
           "not in the paper (its loop is synchronous)", _latency, "open_loop_shift_d2", envs=LATENCY_ENVS,
           axes=("delay_steps",)),
+    Study("latency_flow", "a flow policy at delay 0, 2, 4, 6: bare, async blending, RTC, PPC auto, RTC + PPC "
+          "(under --timing)", "issue 10: rtc_ppc at least as good as the better of rtc and ppc_auto at every delay",
+          _latency_flow, "open_loop_d2", envs=LATENCY_ENVS, axes=("delay_steps",)),
     Study("grasp_radius", "PPC auto's grasp gate radius 0..50 mm",
           "not ablated in the paper; ours: 30 mm costs 5.7 points on the scripted policy",
           _grasp_radius, "ppc_auto_grasp_radius_m_0.03", axes=("grasp_radius_m",)),

@@ -90,6 +90,15 @@ def test_latency_study_pairs_each_method_with_bare_at_its_delay_and_timing():
     assert by["ppc_auto_drop_d4"].delay_steps == 4 and by["ppc_auto_drop_d4"].timing == "drop"
 
 
+def test_flow_latency_study_pairs_with_bare_at_its_delay_and_leaves_the_timing_to_the_user():
+    study = get_study("latency_flow")
+    by = {v.name: v for v in study.variants()}
+    assert len(by) == 4 * 5 and study.reference == "open_loop_d2"
+    assert study.compare_to(by["rtc_ppc_d6"]) == "open_loop_d6" and by["rtc_ppc_d6"].delay_steps == 6
+    assert all(v.timing is None for v in by.values())  # --timing decides
+    assert {v.wrapper for v in by.values()} == {"open_loop", "async_blend", "rtc", "ppc_auto", "rtc_ppc"}
+
+
 def test_sweeps_pair_against_their_default_value():
     lam = {v.name: v for v in get_study("lambda").variants()}
     assert get_study("lambda").compare_to(lam["ppc_auto_lam_10"]) == "ppc_auto_lam_1"
