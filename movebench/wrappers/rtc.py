@@ -230,7 +230,22 @@ def rtc_query(policy: Any, obs: Snapshot, prev: tuple[int, np.ndarray] | None, *
     return check_chunk(chunk, T, type(policy).__name__), {"frozen_rows": frozen, "guided_rows": int(np.count_nonzero(w))}
 
 
-class RTCWrapper(PlanWrapper):
+class RTCSampling:
+    """The policy call shared by :class:`RTCWrapper` and ``rtc_ppc``: :func:`rtc_query` with the
+    executor's latency, its executing plan and its RTC settings (a mixin for a
+    :class:`~movebench.wrappers.base.PlanWrapper` with ``prefix_attention_horizon``,
+    ``schedule`` and ``max_guidance_weight``)."""
+
+    def _rtc_query(self: Any, obs: Snapshot, prev: tuple[int, np.ndarray] | None) -> np.ndarray:
+        chunk, self._query_info = rtc_query(
+            self.policy, obs, prev, delay_steps=self.delay_steps, timing=self.latency.timing,
+            plan_end_tick=self._plan_start + self._plan.shape[0],
+            prefix_attention_horizon=self.prefix_attention_horizon, schedule=self.schedule,
+            max_guidance_weight=self.max_guidance_weight)
+        return chunk
+
+
+class RTCWrapper(RTCSampling, PlanWrapper):
     """Real-Time Chunking on a flow-matching chunk policy (module docstring).
 
     Parameters
@@ -281,12 +296,7 @@ class RTCWrapper(PlanWrapper):
         self._query_info: dict[str, Any] = {}
 
     def _query(self, obs: Snapshot) -> np.ndarray:
-        chunk, self._query_info = rtc_query(
-            self.policy, obs, self._prev, delay_steps=self.delay_steps, timing=self.latency.timing,
-            plan_end_tick=self._plan_start + self._plan.shape[0],
-            prefix_attention_horizon=self.prefix_attention_horizon, schedule=self.schedule,
-            max_guidance_weight=self.max_guidance_weight)
-        return chunk
+        return self._rtc_query(obs, self._prev)
 
     def _plan_rows(self, chunk: np.ndarray, stale: int, pending: PendingChunk,
                    obs: Snapshot) -> tuple[np.ndarray, dict[str, Any]]:

@@ -43,7 +43,7 @@ from movebench.policies.base import ChunkPolicy, Snapshot
 from movebench.policies.flow_head import has_flow_head
 from movebench.wrappers.latency import PendingChunk
 from movebench.wrappers.ppc_adapter import PPCWrapper
-from movebench.wrappers.rtc import DEFAULT_MAX_GUIDANCE_WEIGHT, DEFAULT_SCHEDULE, check_rtc_settings, rtc_query
+from movebench.wrappers.rtc import DEFAULT_MAX_GUIDANCE_WEIGHT, DEFAULT_SCHEDULE, RTCSampling, check_rtc_settings
 from movebench.wrappers.velocity import VelocitySource
 
 #: What RTC guides toward (module docstring).
@@ -51,7 +51,7 @@ GUIDES = ("executed", "raw")
 DEFAULT_GUIDE = "executed"
 
 
-class RTCPPCWrapper(PPCWrapper):
+class RTCPPCWrapper(RTCSampling, PPCWrapper):
     """RTC sampling, then PPC on the delivered chunk (module docstring).
 
     Parameters
@@ -107,15 +107,8 @@ class RTCPPCWrapper(PPCWrapper):
 
     def _query(self, obs: Snapshot) -> np.ndarray:
         if self.guide == "executed":
-            prev = None if self._raw is None else (self._plan_start, self._plan)
-        else:
-            prev = self._raw
-        chunk, self._query_info = rtc_query(
-            self.policy, obs, prev, delay_steps=self.delay_steps, timing=self.latency.timing,
-            plan_end_tick=self._plan_start + self._plan.shape[0],
-            prefix_attention_horizon=self.prefix_attention_horizon, schedule=self.schedule,
-            max_guidance_weight=self.max_guidance_weight)
-        return chunk
+            return self._rtc_query(obs, None if self._raw is None else (self._plan_start, self._plan))
+        return self._rtc_query(obs, self._raw)
 
     def _plan_rows(self, chunk: np.ndarray, stale: int, pending: PendingChunk,
                    obs: Snapshot) -> tuple[np.ndarray, dict[str, Any]]:
