@@ -22,6 +22,7 @@ From the variant folders :func:`movebench.evaluation.ablation.load_ablation` rea
 from __future__ import annotations
 
 import json
+import textwrap
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
@@ -430,9 +431,13 @@ def sweep_figure(report: dict[str, Any]) -> Figure:
         fig = Figure(figsize=(8.0, 4.8))
         FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 1, 1)
+        # Series side by side around each value, so that two series with the same
+        # numbers (e.g. a composition that reduces to one of its parts) both stay visible.
+        values = sorted({r["coords"][0] for rs in groups.values() for r in rs})
+        dodge = 0.015 * ((values[-1] - values[0]) or 1.0)
         for i, (label, rs) in enumerate(groups.items()):
             rs = sorted(rs, key=lambda r: r["coords"][0])
-            x = np.array([r["coords"][0] for r in rs])
+            x = np.array([r["coords"][0] for r in rs]) + dodge * (i - (len(groups) - 1) / 2)
             y = np.array([100.0 * r["success"][col]["rate"] for r in rs])
             lo = np.array([100.0 * r["success"][col]["ci95"][0] for r in rs])
             hi = np.array([100.0 * r["success"][col]["ci95"][1] for r in rs])
@@ -441,9 +446,10 @@ def sweep_figure(report: dict[str, Any]) -> Figure:
         for j, r in enumerate(r for r in rows if not r["coords"]):
             ax.axhline(100.0 * r["success"][col]["rate"], linestyle="--", color=f"0.{3 + 2 * (j % 3)}",
                        label=_row_label(r, many))
+        ax.set_xticks(values, [f"{v:g}" for v in values])
         ax.set_xlabel(axes[0])
         ax.set_ylabel(f"success, {col} (%)")
-        ax.set_title(f"{report['title']} (95 % CI)")
+        ax.set_title(textwrap.fill(f"{report['title']} (95 % CI)", 90), fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, frameon=False)
         fig.tight_layout()

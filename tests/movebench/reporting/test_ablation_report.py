@@ -184,6 +184,21 @@ def test_definitions_pair_each_row_with_its_own_reference_and_draw_the_sweep(tmp
     assert f"![sweep]({SWEEP_PLOT_NAME})" in (tmp_path / "report.md").read_text()
 
 
+def test_two_series_with_the_same_numbers_are_drawn_side_by_side():
+    from movebench.evaluation.ablation import Variant
+    from movebench.reporting.ablation import sweep_figure
+
+    defs = [Variant(f"{w}_d{d}", w, delay_steps=d, series=w, coords=(float(d),))
+            for d in (0, 4) for w in ("ppc_auto", "rtc_ppc")]
+    vs = [_sweep_variant(v.name, {0, 1}, v.wrapper) for v in defs]
+    rep = build_ablation_report(vs, reference="ppc_auto_d0", definitions=defs, axes=("delay_steps",))
+    first, second = (c.lines[0] for c in sweep_figure(rep).axes[0].containers)  # the errorbar data lines
+    a, b = (np.asarray(line.get_xdata(), dtype=float) for line in (first, second))
+    assert list(first.get_ydata()) == list(second.get_ydata()) == pytest.approx([100 * 2 / 6, 100 * 2 / 6])
+    # 1.5 % of the value range (4) apart, centred on each value: neither line hides the other
+    assert a == pytest.approx([-0.03, 3.97]) and b == pytest.approx([0.03, 4.03])
+
+
 def test_a_two_axis_sweep_is_a_heat_map_of_points_over_the_reference():
     from movebench.evaluation.ablation import Variant
     from movebench.reporting.ablation import sweep_figure
