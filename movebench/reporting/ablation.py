@@ -7,7 +7,9 @@ From the variant folders :func:`movebench.evaluation.ablation.load_ablation` rea
 * **paired McNemar against** ``all`` per column, on the (env, seed) pairs both ran
   (``all`` may have run more seeds; only the common ones are paired);
 * **executed violating chunks** per kind (:data:`~movebench.evaluation.results.VIOLATION_KINDS`:
-  the runner's Pinocchio / limit checks of every executed chunk) and their sum;
+  the runner's Pinocchio / limit checks of every executed chunk), their sum and its
+  share of the checked chunks (variants run on different seed counts: only the share
+  compares across them);
 * **how often each constraint is active**: share of PPC chunk resets whose
   correction has it at its bound (``active_constraints`` of each reset);
 * **solve time** p50 / p99 (ms) of ``solve_time_s`` in the PPC trace, over every
@@ -15,7 +17,7 @@ From the variant folders :func:`movebench.evaluation.ablation.load_ablation` rea
 * **solver outcomes and fallbacks**: :func:`movebench.reporting.report.solver_table`.
 
 :func:`render_ablation_markdown` prints it; :func:`ablation_figure` draws success
-(Dyn.Only, with its interval) against the summed violating chunks per variant;
+(Dyn.Only, with its interval) against the share of executed chunks violating a limit;
 :func:`write_ablation_report` writes ``report.json``, ``report.md`` and
 ``success_vs_violations.png``.
 """
@@ -149,6 +151,8 @@ def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord]
         "success": cells, "mcnemar_vs_reference": paired,
         "chunks_checked": int(sum(r.chunks_checked for r in records)),
         "violating_chunks": viol, "violating_chunks_total": int(sum(viol.values())),
+        "violating_share": sum(viol.values()) / checked if (checked := sum(r.chunks_checked for r in records))
+        else None,
         "resets": len(resets),
         "active": {n: {"resets": c, "share": c / len(resets) if resets else None}
                    for n, c in active_counts.items()},
@@ -289,9 +293,9 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
               "reference succeeded in, of the paired ones).", ""]
 
     parts += ["## Executed chunks violating a limit (Pinocchio checks)", ""]
-    parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum"], [
+    parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum", "% of checked"], [
         [_row_label(r, many), str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS],
-         str(r["violating_chunks_total"])] for r in rows_in]), ""]
+         str(r["violating_chunks_total"]), pct(r["violating_share"], 1)] for r in rows_in]), ""]
 
     names = report["constraints"]
     parts += ["## Active constraints: share of PPC chunk resets with the constraint at its bound (%)", ""]
@@ -362,7 +366,10 @@ def _plot_column(report: dict[str, Any]) -> str:
 
 
 def ablation_figure(report: dict[str, Any]) -> Figure:
-    """Success (Dyn.Only, 95 % interval bars) against the summed violating chunks, one point per variant.
+    """Success (Dyn.Only, 95 % interval bars) against the share of violating chunks, one point per variant.
+
+    The share (violating executed chunks over checked ones, in %), not the count: the
+    anchors (``all``, ``none``) run more seeds than the other variants.
 
     Parameters
     ----------
@@ -373,13 +380,13 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
     -------
     Figure
         One axes; ``ax.lines[k]`` is variant ``k``'s point (``x`` =
-        ``violating_chunks_total``, ``y`` = success in %, in row order; its label the
+        100 x ``violating_share``, ``y`` = success in %, in row order; its label the
         variant), ``ax.containers[0]`` the 95 % interval bars.
     """
     col = _plot_column(report)
-    rows = [r for r in report["rows"] if r["success"].get(col)]
+    rows = [r for r in report["rows"] if r["success"].get(col) and r["violating_share"] is not None]
     many = len({r["policy"] for r in rows}) > 1
-    x = np.array([r["violating_chunks_total"] for r in rows], dtype=float)
+    x = np.array([100.0 * r["violating_share"] for r in rows], dtype=float)
     y = np.array([100.0 * r["success"][col]["rate"] for r in rows])
     lo = np.array([100.0 * r["success"][col]["ci95"][0] for r in rows])
     hi = np.array([100.0 * r["success"][col]["ci95"][1] for r in rows])
@@ -393,8 +400,11 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
     for i, (xi, yi, r) in enumerate(zip(x, y, rows)):
         ax.plot([xi], [yi], linestyle="none", marker=markers[(i // 10) % len(markers)], color=f"C{i % 10}",
                 markersize=7, label=_row_label(r, many), zorder=2)
-    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
-    ax.set_xlabel("executed chunks violating a limit (sum over reachability, joint velocity, workspace, V_max)")
+    if rows:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
+    else:  # no variant had its executed chunks checked: nothing to place on the x axis
+        ax.text(0.5, 0.5, "no checked chunks", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("executed chunks violating a limit, % of checked (reachability, joint velocity, workspace, V_max)")
     ax.set_ylabel(f"success, {col} (%)")
     ax.set_title("Constraint ablation: success vs violations per variant (95 % CI)")
     ax.grid(alpha=0.3)

@@ -96,6 +96,7 @@ def test_violations_activity_solve_times_and_solver_outcomes(report):
     # 12 episodes; reachability on the odd seeds (3 per env), workspace 2 each, vmax 1 per Moving H episode.
     assert none["violating_chunks"] == {"reachability": 6, "joint_velocity": 0, "workspace": 24, "vmax": 6}
     assert (none["violating_chunks_total"], none["chunks_checked"]) == (36, 120)
+    assert none["violating_share"] == pytest.approx(0.3)
     a = row(report, "all")
     assert a["resets"] == 24
     assert a["active"] == {"vmax": {"resets": 24, "share": 1.0}, "workspace": {"resets": 12, "share": 0.5}}
@@ -112,7 +113,7 @@ def test_violations_activity_solve_times_and_solver_outcomes(report):
 def test_markdown_labels_rows_by_variant(report):
     md = render_ablation_markdown(report)
     assert "| only_vmax | ppc_qp | – | vmax | 6 | 3 | 0 |" in md   # no definitions: no "Changes"
-    assert "| none | 120 | 6 | 0 | 24 | 6 | 36 |" in md
+    assert "| none | 120 | 6 | 0 | 24 | 6 | 36 | 30.0 |" in md
     assert "| all | 24 | 100.0 | 50.0 | 100.0 |" in md
     assert "| only_vmax | 12 | 50.0 | – | 50.0 |" in md  # workspace not enabled: "–"
     assert "+100.0 (p=0.25, 3/0 of 3)" in md
@@ -123,8 +124,9 @@ def test_the_figure_plots_each_variants_dynamic_success_against_its_violations(r
     ax = fig.axes[0]
     points = [ln for ln in ax.lines if ln.get_label() in ("all", "none", "only_vmax")]
     assert [ln.get_label() for ln in points] == ["all", "none", "only_vmax"]
-    # Reachability on every odd seed (all: 3 per env; only_vmax: seed 1 per env) plus none's 30 others.
-    assert [float(ln.get_xdata()[0]) for ln in points] == [6.0, 36.0, 2.0]
+    # The share of checked chunks (10 per episode), not the count: reachability on every odd
+    # seed (all: 6 of 120; only_vmax, half the seeds: 2 of 60), plus none's 30 others (36 of 120).
+    assert [float(ln.get_xdata()[0]) for ln in points] == pytest.approx([5.0, 30.0, 100 * 2 / 60])
     assert [float(ln.get_ydata()[0]) for ln in points] == pytest.approx([50.0, 50.0, 100.0])
     # The interval bars: Clopper-Pearson of 3/6 for all and none, 3/3 for only_vmax (in %).
     (bars,) = ax.containers[0].lines[2]
