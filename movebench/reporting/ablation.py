@@ -125,6 +125,7 @@ def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord]
             cmp = mcnemar_paired(a, b)
             paired[label] = {**cmp.to_dict(), "points": 100.0 * (float(np.mean(a)) - float(np.mean(b)))}
     viol = {k: int(sum(int(r.violations.get(k, 0)) for r in records)) for k in VIOLATION_KINDS}
+    checked = int(sum(r.chunks_checked for r in records))
     resets = [x for r in records for x in _traces(r)]
     active_counts = {n: 0 for n in constraint_names}
     any_active = 0
@@ -149,10 +150,9 @@ def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord]
         "episodes": len(records), "errors": int(sum(r.error is not None for r in records)),
         "seeds_per_env": {e: len(s) for e, s in sorted(own.items())},
         "success": cells, "mcnemar_vs_reference": paired,
-        "chunks_checked": int(sum(r.chunks_checked for r in records)),
+        "chunks_checked": checked,
         "violating_chunks": viol, "violating_chunks_total": int(sum(viol.values())),
-        "violating_share": sum(viol.values()) / checked if (checked := sum(r.chunks_checked for r in records))
-        else None,
+        "violating_share": sum(viol.values()) / checked if checked else None,
         "resets": len(resets),
         "active": {n: {"resets": c, "share": c / len(resets) if resets else None}
                    for n, c in active_counts.items()},
