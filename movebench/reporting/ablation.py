@@ -7,9 +7,11 @@ From the variant folders :func:`movebench.evaluation.ablation.load_ablation` rea
 * **paired McNemar against** ``all`` per column, on the (env, seed) pairs both ran
   (``all`` may have run more seeds; only the common ones are paired);
 * **executed violating chunks** per kind (:data:`~movebench.evaluation.results.VIOLATION_KINDS`:
-  the runner's Pinocchio / limit checks of every executed chunk), their sum and its
-  share of the checked chunks (variants run on different seed counts: only the share
-  compares across them);
+  the runner's Pinocchio / limit checks of every executed chunk) and their sum, the
+  limit violations per checked chunk (a chunk breaking two limits counts twice), and
+  the **violating chunks** themselves (each counted once, from the records'
+  ``extra["violating_chunks"]``) with their share of the checked chunks (variants run
+  on different seed counts: only the share compares across them);
 * **how often each constraint is active**: share of PPC chunk resets whose
   correction has it at its bound (``active_constraints`` of each reset);
 * **solve time** p50 / p99 (ms) of ``solve_time_s`` in the PPC trace, over every
@@ -101,6 +103,19 @@ def _traces(r: EpisodeRecord) -> list[tuple[dict[str, Any], list[str]]]:
     return [(t, list(x.get("active_constraints") or [])) for t, x in zip(tr, resets)]
 
 
+def unique_violating_chunks(records: Sequence[EpisodeRecord]) -> int | None:
+    """Executed chunks that broke at least one limit, each counted once, over ``records``.
+
+    From each record's ``extra["violating_chunks"]`` (one ``[reset_tick, kinds]`` entry
+    per violating chunk, :meth:`~movebench.evaluation.results.EpisodeRecorder.chunk_checked`);
+    the per-limit ``violations`` counts cannot give it, since a chunk breaking two limits
+    is in two of them. ``None`` when a record predates that list (no guess is made).
+    """
+    if any("violating_chunks" not in r.extra for r in records):
+        return None
+    return int(sum(len(r.extra["violating_chunks"]) for r in records))
+
+
 def _ms(x: float) -> float | None:
     return None if not np.isfinite(x) else 1e3 * x
 
@@ -126,6 +141,7 @@ def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord]
             paired[label] = {**cmp.to_dict(), "points": 100.0 * (float(np.mean(a)) - float(np.mean(b)))}
     viol = {k: int(sum(int(r.violations.get(k, 0)) for r in records)) for k in VIOLATION_KINDS}
     checked = int(sum(r.chunks_checked for r in records))
+    unique = unique_violating_chunks(records)
     resets = [x for r in records for x in _traces(r)]
     active_counts = {n: 0 for n in constraint_names}
     any_active = 0
@@ -152,7 +168,9 @@ def variant_row(v: VariantResults, policy: str, records: Sequence[EpisodeRecord]
         "success": cells, "mcnemar_vs_reference": paired,
         "chunks_checked": checked,
         "violating_chunks": viol, "violating_chunks_total": int(sum(viol.values())),
-        "violating_share": sum(viol.values()) / checked if checked else None,
+        "violations_per_chunk": sum(viol.values()) / checked if checked else None,
+        "violating_chunks_unique": unique,
+        "violating_share": unique / checked if checked and unique is not None else None,
         "resets": len(resets),
         "active": {n: {"resets": c, "share": c / len(resets) if resets else None}
                    for n, c in active_counts.items()},
@@ -293,9 +311,14 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
               "reference succeeded in, of the paired ones).", ""]
 
     parts += ["## Executed chunks violating a limit (Pinocchio checks)", ""]
-    parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum", "% of checked"], [
+    parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum", "Per checked chunk",
+                        "Violating chunks", "% of checked"], [
         [_row_label(r, many), str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS],
-         str(r["violating_chunks_total"]), pct(r["violating_share"], 1)] for r in rows_in]), ""]
+         str(r["violating_chunks_total"]), _fmt(r.get("violations_per_chunk"), 3),
+         _fmt(r.get("violating_chunks_unique"), 0), pct(r["violating_share"], 1)] for r in rows_in]), "",
+        "Per-limit columns, their sum and the sum per checked chunk count a chunk once per limit it breaks; "
+        "*Violating chunks* and *% of checked* count it once (`extra.violating_chunks` of the records; "
+        "`–` where a record predates that list).", ""]
 
     names = report["constraints"]
     parts += ["## Active constraints: share of PPC chunk resets with the constraint at its bound (%)", ""]
@@ -368,8 +391,10 @@ def _plot_column(report: dict[str, Any]) -> str:
 def ablation_figure(report: dict[str, Any]) -> Figure:
     """Success (Dyn.Only, 95 % interval bars) against the share of violating chunks, one point per variant.
 
-    The share (violating executed chunks over checked ones, in %), not the count: the
-    anchors (``all``, ``none``) run more seeds than the other variants.
+    The share (executed chunks breaking at least one limit, each counted once, over the
+    checked ones, in %), not the count: the anchors (``all``, ``none``) run more seeds
+    than the other variants. A variant whose records predate ``extra["violating_chunks"]``
+    (``violating_share`` is ``None``) has no point.
 
     Parameters
     ----------
@@ -402,9 +427,11 @@ def ablation_figure(report: dict[str, Any]) -> Figure:
                 markersize=7, label=_row_label(r, many), zorder=2)
     if rows:
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
-    else:  # no variant had its executed chunks checked: nothing to place on the x axis
-        ax.text(0.5, 0.5, "no checked chunks", ha="center", va="center", transform=ax.transAxes)
-    ax.set_xlabel("executed chunks violating a limit, % of checked (reachability, joint velocity, workspace, V_max)")
+    else:  # no variant has a share: nothing checked, or records without the list of violating chunks
+        ax.text(0.5, 0.5, "no variant with a share of violating chunks", ha="center", va="center",
+                transform=ax.transAxes)
+    ax.set_xlabel("executed chunks violating at least one limit, % of checked "
+                  "(reachability, joint velocity, workspace, V_max)")
     ax.set_ylabel(f"success, {col} (%)")
     ax.set_title("Constraint ablation: success vs violations per variant (95 % CI)")
     ax.grid(alpha=0.3)

@@ -47,8 +47,17 @@ def variant(name):
                                    "solver_status": "max_iter" if m == "fallback" else None} for m, t, _ in resets]}
             viol = {"reachability": seed % 2, "joint_velocity": 0, "workspace": 2 if name == "none" else 0,
                     "vmax": 1 if (name == "none" and env == MOVING) else 0}
+            # The chunks behind those counts: ``none``'s reachability and vmax break the
+            # same chunks as its workspace violations, so 2 chunks carry its 2 to 4 counts.
+            odd, moving = seed % 2 == 1, env == MOVING
+            if name == "none":
+                chunks = [[10, ["reachability", "workspace"] if odd else ["workspace"]],
+                          [20, ["workspace", "vmax"] if moving else ["workspace"]]]
+            else:
+                chunks = [[10, ["reachability"]]] if odd else []
             recs.append(EpisodeRecord(EpisodeKey(env, "scripted", "ppc_qp", seed), success=(env, seed) in wins,
-                                      steps=100, violations=viol, chunks_checked=10, wrapper=diag))
+                                      steps=100, violations=viol, chunks_checked=10, wrapper=diag,
+                                      extra={"violating_chunks": chunks}))
     return VariantResults(name, recs, "ppc_qp", CONSTRAINTS[name], [])
 
 
@@ -96,7 +105,12 @@ def test_violations_activity_solve_times_and_solver_outcomes(report):
     # 12 episodes; reachability on the odd seeds (3 per env), workspace 2 each, vmax 1 per Moving H episode.
     assert none["violating_chunks"] == {"reachability": 6, "joint_velocity": 0, "workspace": 24, "vmax": 6}
     assert (none["violating_chunks_total"], none["chunks_checked"]) == (36, 120)
-    assert none["violating_share"] == pytest.approx(0.3)
+    assert none["violations_per_chunk"] == pytest.approx(0.3)
+    # Each chunk once: 2 violating chunks per episode, although 3 or 4 limit counts on most.
+    assert none["violating_chunks_unique"] == 24
+    assert none["violating_share"] == pytest.approx(0.2)
+    assert (row(report, "all")["violating_chunks_unique"], row(report, "all")["violating_share"]) == \
+        (6, pytest.approx(0.05))
     a = row(report, "all")
     assert a["resets"] == 24
     assert a["active"] == {"vmax": {"resets": 24, "share": 1.0}, "workspace": {"resets": 12, "share": 0.5}}
@@ -113,7 +127,8 @@ def test_violations_activity_solve_times_and_solver_outcomes(report):
 def test_markdown_labels_rows_by_variant(report):
     md = render_ablation_markdown(report)
     assert "| only_vmax | ppc_qp | – | vmax | 6 | 3 | 0 |" in md   # no definitions: no "Changes"
-    assert "| none | 120 | 6 | 0 | 24 | 6 | 36 | 30.0 |" in md
+    # Per-limit counts, their sum and per chunk; then the chunks once each and their share.
+    assert "| none | 120 | 6 | 0 | 24 | 6 | 36 | 0.300 | 24 | 20.0 |" in md
     assert "| all | 24 | 100.0 | 50.0 | 100.0 |" in md
     assert "| only_vmax | 12 | 50.0 | – | 50.0 |" in md  # workspace not enabled: "–"
     assert "+100.0 (p=0.25, 3/0 of 3)" in md
@@ -125,8 +140,9 @@ def test_the_figure_plots_each_variants_dynamic_success_against_its_violations(r
     points = [ln for ln in ax.lines if ln.get_label() in ("all", "none", "only_vmax")]
     assert [ln.get_label() for ln in points] == ["all", "none", "only_vmax"]
     # The share of checked chunks (10 per episode), not the count: reachability on every odd
-    # seed (all: 6 of 120; only_vmax, half the seeds: 2 of 60), plus none's 30 others (36 of 120).
-    assert [float(ln.get_xdata()[0]) for ln in points] == pytest.approx([5.0, 30.0, 100 * 2 / 60])
+    # seed (all: 6 of 120; only_vmax, half the seeds: 2 of 60); none's 36 limit counts sit
+    # in 24 chunks (24 of 120), each counted once.
+    assert [float(ln.get_xdata()[0]) for ln in points] == pytest.approx([5.0, 20.0, 100 * 2 / 60])
     assert [float(ln.get_ydata()[0]) for ln in points] == pytest.approx([50.0, 50.0, 100.0])
     # The interval bars: Clopper-Pearson of 3/6 for all and none, 3/3 for only_vmax (in %).
     (bars,) = ax.containers[0].lines[2]
@@ -256,3 +272,18 @@ def test_family_columns_pool_their_envs_and_pair_like_the_others():
     assert (m["n"], m["a_only"], m["b_only"], m["points"]) == (4, 0, 2, -50.0)
     md = render_ablation_markdown(rep)
     assert "| Teleport | Uniform | Dyn.Only | All |" in md and "| 25.0 [1–81] |" in md  # pooled: one decimal
+
+
+def test_records_without_the_chunk_list_have_no_share_and_no_point(variants):
+    """A record that predates ``extra.violating_chunks``: the share is unknown, not the per-limit sum."""
+    old = variant("none")
+    old.records[0].extra.pop("violating_chunks")
+    rep = build_ablation_report([variants[0], old])
+    r = row(rep, "none")
+    assert (r["violating_chunks_unique"], r["violating_share"]) == (None, None)
+    assert r["violations_per_chunk"] == pytest.approx(0.3)
+    md = render_ablation_markdown(rep)
+    none_line = next(line for line in md.splitlines() if line.startswith("| none ") and "| 120 |" in line)
+    assert none_line.rstrip().endswith("| 0.300 | – | – |")
+    ax = ablation_figure(rep).axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["all"]
