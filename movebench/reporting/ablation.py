@@ -314,8 +314,8 @@ def render_ablation_markdown(report: dict[str, Any]) -> str:
     parts += [md_table(["Variant", "Chunks checked", *VIOLATION_KINDS, "Sum", "Per checked chunk",
                         "Violating chunks", "% of checked"], [
         [_row_label(r, many), str(r["chunks_checked"]), *[str(r["violating_chunks"][k]) for k in VIOLATION_KINDS],
-         str(r["violating_chunks_total"]), _fmt(r.get("violations_per_chunk"), 3),
-         _fmt(r.get("violating_chunks_unique"), 0), pct(r["violating_share"], 1)] for r in rows_in]), "",
+         str(r["violating_chunks_total"]), _fmt(r["violations_per_chunk"], 3),
+         _fmt(r["violating_chunks_unique"], 0), pct(r["violating_share"], 1)] for r in rows_in]), "",
         "Per-limit columns, their sum and the sum per checked chunk count a chunk once per limit it breaks; "
         "*Violating chunks* and *% of checked* count it once (`extra.violating_chunks` of the records; "
         "`–` where a record predates that list).", ""]
