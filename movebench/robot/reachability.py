@@ -66,6 +66,12 @@ WRIST_SINGULAR_RAD = 0.35
 #: ... and when the linearised joint path of the chunk comes this close to a joint limit
 #: (rad): the IK clips at the limit, where held-orientation steps fail.
 JOINT_LIMIT_MARGIN_RAD = 0.1
+#: ... and when a linearised joint increment exceeds this share of the per-step limit
+#: ``qdot_max dt``: the linearisation's error grows with the step, so it vouches for a
+#: step only well inside the limit (a flow-policy chunk at 0.155 of 0.157 rad, 0.354 rad
+#: from the wrist singularity, needed 0.23 rad of the IK and lost it; docs/derivation.md,
+#: "What the gates' edges missed").
+LINEARISED_STEP_SHARE = 0.5
 
 
 def _fan() -> np.ndarray:
@@ -231,7 +237,8 @@ class ReachabilityRows:
            every waypoint: the ball is inside the reach solid);
         2. only when the IK could fail inside the model -- the held-orientation joint
            increments of some step, linearised at ``q0`` (``J_6^-1 [u_k; 0]``, the full
-           6-D Jacobian: the orientation is held), exceed ``qdot_max dt``; or joint 5 is
+           6-D Jacobian: the orientation is held), exceed :data:`LINEARISED_STEP_SHARE`
+           of ``qdot_max dt``; or joint 5 is
            within :data:`WRIST_SINGULAR_RAD` of a wrist singularity; or the linearised
            joint path comes within :data:`JOINT_LIMIT_MARGIN_RAD` of a joint limit --
            the referee's IK
@@ -248,7 +255,7 @@ class ReachabilityRows:
         R = R.copy()
         circle_c = R @ self.circle_centre_tcp_m
         axis = R @ self.circle_axis_tcp
-        kin, lim = self.kin, self.step_limit_rad
+        kin, lim = self.kin, LINEARISED_STEP_SHARE * self.step_limit_rad
         wrist_singular = abs(math.sin(float(q[4]))) < math.sin(WRIST_SINGULAR_RAD)
         lo_safe = kin.q_lower[:6] + JOINT_LIMIT_MARGIN_RAD
         hi_safe = kin.q_upper[:6] - JOINT_LIMIT_MARGIN_RAD

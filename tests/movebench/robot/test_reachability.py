@@ -14,7 +14,14 @@ import pytest
 
 from movebench.robot.agent import REST_ARM_QPOS
 from movebench.robot.kinematics import XArm6Kinematics
-from movebench.robot.reachability import CAP_DEG, FAN, MARGIN_M, ReachabilityRows
+from movebench.robot.reachability import (
+    CAP_DEG,
+    FAN,
+    LINEARISED_STEP_SHARE,
+    MARGIN_M,
+    WRIST_SINGULAR_RAD,
+    ReachabilityRows,
+)
 
 
 @pytest.fixture(scope="module")
@@ -232,6 +239,39 @@ def test_cut_oracle_runs_the_ik_where_the_linearisation_cannot_vouch(kin, reach,
     assert j is not None                                          # the referee rejects
     Ac, bc = reach.rows_and_cut(q0)[2](way)
     assert Ac.shape == (1, 3) and Ac[0] @ way[j] > bc[0]           # cut at the failing waypoint
+
+
+#: Executed chunk of the flow policy under ppc_auto, grasp_radius_m=0 (MoveBench-AccelMedium-v1
+#: seed 7, reset at tick 182, commit d056313) that the referee rejected at a reset with status ok:
+#: the largest linearised joint increment 0.155 rad (limit 0.157) and joint 5 0.354 rad from
+#: its singularity (gate 0.35), both just inside the gates the oracle had then.
+_EDGE_Q0 = np.array([0.5717692971229553, 0.7201226949691772, -1.1329020261764526, 0.4957236051559448,
+                     -0.3540344834327698, 0.0029555445071309805])
+_EDGE_TCP0 = np.array([-0.019361742521514805, 0.29059183342816136, 0.015487209976873889])
+_EDGE_STEPS = np.array([[0.024500371911442054, 0.01822572104259279, 0.00016301229934642322],
+                        [0.00781669743480616, 0.013955348966178227, -0.015650222276220288],
+                        [-0.0010651979570202377, 0.0005014635918501043, 0.0008394475755486956],
+                        [0.007817984755554987, 0.006664193380828909, 0.016095977297470185]])
+
+
+def test_cut_oracle_does_not_trust_the_linearisation_near_the_step_limit(kin, reach):
+    """A step whose linearised joint increment is 99 % of the limit: the IK needs 1.5x that and
+    loses the chunk at its fourth waypoint, though half-steps follow the same path. The oracle
+    runs the IK beyond LINEARISED_STEP_SHARE of the limit, so it cuts."""
+    way = _EDGE_TCP0 + np.cumsum(_EDGE_STEPS, axis=0)
+    assert reach.margins(_EDGE_Q0, way).max() < -0.1                # inside the exact model
+    assert abs(np.sin(_EDGE_Q0[4])) > np.sin(WRIST_SINGULAR_RAD)    # outside the wrist gate
+    rhs = np.zeros((6, 4))
+    rhs[:3] = _EDGE_STEPS.T
+    ratio = np.abs(np.linalg.solve(kin.jacobian(_EDGE_Q0), rhs)) / reach.step_limit_rad[:, None]
+    assert 0.98 < ratio.max() < 1.0                                 # under the limit, over the share
+    assert ratio.max() > LINEARISED_STEP_SHARE
+    r = kin.check_reachable(_EDGE_Q0, way)
+    assert r.first_failure == 3 and r.errors_m[3] > 0.1            # the referee rejects
+    halves = _EDGE_TCP0 + np.cumsum(np.repeat(_EDGE_STEPS / 2.0, 2, axis=0), axis=0)
+    assert kin.check_reachable(_EDGE_Q0, halves).ok                 # the path itself is reachable
+    Ac, bc = reach.rows_and_cut(_EDGE_Q0)[2](way)
+    assert Ac.shape == (1, 3) and Ac[0] @ way[3] > bc[0]            # cut at the failing waypoint
 
 
 def test_cut_oracle_skips_the_ik_away_from_singularities(kin, reach, monkeypatch):
