@@ -234,7 +234,7 @@ def test_cut_oracle_runs_the_ik_where_the_linearisation_cannot_vouch(kin, reach,
     assert reach.margins(q0, way).max() < -0.3                    # deep inside the exact model
     dq = np.linalg.solve(kin.jacobian(q0), np.vstack([np.diff(way, axis=0, prepend=kin.fk_tcp(q0)[0][None]).T,
                                                      np.zeros((3, len(way)))]))
-    assert (np.abs(dq) < reach.step_limit_rad[:, None]).all()    # the joint-speed gate alone accepts
+    assert (np.abs(dq) < reach.step_limit_rad[:, None]).all()    # under the limit (0.60-0.62 of it)
     j = kin.check_reachable(q0, way).first_failure
     assert j is not None                                          # the referee rejects
     Ac, bc = reach.rows_and_cut(q0)[2](way)
