@@ -129,8 +129,10 @@ class ReachabilityRows:
             raise ValueError(f"margin_m must be a distance >= 0 in m, got {margin_m}")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be a control period > 0 in s, got {dt_s}")
-        #: Held-orientation joint increment per step above which the oracle runs the IK (rad).
+        #: Joint increment per control step the arm allows, ``qdot_max dt`` (rad).
         self.step_limit_rad = JOINT_VEL_MAX_RADPS * float(dt_s)
+        #: Linearised held-orientation increment above which the cut oracle runs the IK (rad).
+        self.ik_gate_rad = LINEARISED_STEP_SHARE * self.step_limit_rad
         self.kin = kin
         self.margin_m = float(margin_m)
         model, data = kin.model, kin.data
@@ -255,7 +257,7 @@ class ReachabilityRows:
         R = R.copy()
         circle_c = R @ self.circle_centre_tcp_m
         axis = R @ self.circle_axis_tcp
-        kin, lim = self.kin, LINEARISED_STEP_SHARE * self.step_limit_rad
+        kin, gate = self.kin, self.ik_gate_rad
         wrist_singular = abs(math.sin(float(q[4]))) < math.sin(WRIST_SINGULAR_RAD)
         lo_safe = kin.q_lower[:6] + JOINT_LIMIT_MARGIN_RAD
         hi_safe = kin.q_upper[:6] - JOINT_LIMIT_MARGIN_RAD
@@ -275,7 +277,7 @@ class ReachabilityRows:
             rhs[:3] = steps.T
             try:                                                        # (6, k) rad per step
                 dq = np.linalg.solve(kin.jacobian(q), rhs)
-                risky = bool((np.abs(dq) > lim[:, None]).any())
+                risky = bool((np.abs(dq) > gate[:, None]).any())
             except np.linalg.LinAlgError:                               # exactly singular: check
                 risky = True
             if not risky:
