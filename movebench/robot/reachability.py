@@ -36,9 +36,11 @@ limits are not rows: no executed chunk in the survey failed for them
 (benchmarks/reachability_survey.py). What the model cannot see is the wrist
 singularity: the orientation is held, so a step that crosses it needs joints 4 and 6
 to turn far faster than their limit, and the referee's IK loses the path although every
-waypoint is reachable. The cut oracle checks such steps with the referee's IK (gated by
-the held-orientation joint speed, so it runs only near a singularity) and halves the
-step it cannot follow.
+waypoint is reachable; near the stretched elbow the same happens with small steps
+(the IK, warm-started on the path, stays stretched while the model's best joint-5 point
+is elsewhere on the circle). The cut oracle checks such steps with the referee's IK
+(gated by the held-orientation joint speed and the Jacobian's conditioning, so it runs
+only near a singularity or a limit) and halves the step it cannot follow.
 """
 from __future__ import annotations
 
@@ -72,6 +74,14 @@ JOINT_LIMIT_MARGIN_RAD = 0.1
 #: from the wrist singularity, needed 0.23 rad of the IK and lost it; docs/derivation.md,
 #: "What the gates' edges missed").
 LINEARISED_STEP_SHARE = 0.5
+#: ... and when the smallest singular value of the 6-D Jacobian at ``q0`` is below this
+#: (m/rad and rad/rad mixed, as the IK's Newton step sees them): near any singularity,
+#: not only the wrist's, the linearised increments are small while the IK cannot follow
+#: (flow-policy chunks on Static under `drop` timing, the arm stretched at the workspace's
+#: edge: singular values 0.009-0.018, increments under half the limit, the IK lost at the
+#: first waypoint; followable chunks of held-out episodes: 0.032 and above;
+#: docs/derivation.md, "What the gates' edges missed").
+SINGULAR_VALUE_GATE = 0.05
 
 
 def _fan() -> np.ndarray:
@@ -241,7 +251,8 @@ class ReachabilityRows:
            increments of some step, linearised at ``q0`` (``J_6^-1 [u_k; 0]``, the full
            6-D Jacobian: the orientation is held), exceed :data:`LINEARISED_STEP_SHARE`
            of ``qdot_max dt``; or joint 5 is
-           within :data:`WRIST_SINGULAR_RAD` of a wrist singularity; or the linearised
+           within :data:`WRIST_SINGULAR_RAD` of a wrist singularity; or that Jacobian's
+           smallest singular value is below :data:`SINGULAR_VALUE_GATE`; or the linearised
            joint path comes within :data:`JOINT_LIMIT_MARGIN_RAD` of a joint limit --
            the referee's IK
            (:meth:`XArm6Kinematics.check_reachable`, the same call as ``ChunkChecker``); at
@@ -263,6 +274,8 @@ class ReachabilityRows:
         hi_safe = kin.q_upper[:6] - JOINT_LIMIT_MARGIN_RAD
 
         r2 = r * r
+        jac: list[np.ndarray] = []                                      # J(q0), once per reset
+        singular: list[bool] = []
 
         def cut(waypoints_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             W = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
@@ -273,17 +286,22 @@ class ReachabilityRows:
                     n = d[out] / np.linalg.norm(d[out], axis=1, keepdims=True)
                     return n, n @ c + r
             steps = np.diff(W, axis=0, prepend=p[None])
-            rhs = np.zeros((6, steps.shape[0]))
-            rhs[:3] = steps.T
-            try:                                                        # (6, k) rad per step
-                dq = np.linalg.solve(kin.jacobian(q), rhs)
-                risky = bool((np.abs(dq) > gate[:, None]).any())
-            except np.linalg.LinAlgError:                               # exactly singular: check
-                risky = True
+            if not jac:
+                jac.append(kin.jacobian(q))
+                sigma_min = float(np.linalg.svd(jac[0], compute_uv=False)[-1])
+                singular.append(wrist_singular or sigma_min < SINGULAR_VALUE_GATE)
+            risky = singular[0]
+            if not risky:
+                rhs = np.zeros((6, steps.shape[0]))
+                rhs[:3] = steps.T
+                try:                                                    # (6, k) rad per step
+                    dq = np.linalg.solve(jac[0], rhs)
+                    risky = bool((np.abs(dq) > gate[:, None]).any())
+                except np.linalg.LinAlgError:                           # exactly singular: check
+                    risky = True
             if not risky:
                 path = q[:, None] + np.cumsum(dq, axis=1)                # linearised joint path
-                risky = (wrist_singular
-                         or bool((path < lo_safe[:, None]).any() or (path > hi_safe[:, None]).any()))
+                risky = bool((path < lo_safe[:, None]).any() or (path > hi_safe[:, None]).any())
             if not risky:
                 return _NO_ROWS
             res = kin.check_reachable(q, W)

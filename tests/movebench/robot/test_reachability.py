@@ -19,6 +19,7 @@ from movebench.robot.reachability import (
     FAN,
     LINEARISED_STEP_SHARE,
     MARGIN_M,
+    SINGULAR_VALUE_GATE,
     WRIST_SINGULAR_RAD,
     ReachabilityRows,
 )
@@ -272,6 +273,39 @@ def test_cut_oracle_does_not_trust_the_linearisation_near_the_step_limit(kin, re
     assert kin.check_reachable(_EDGE_Q0, halves).ok                 # the path itself is reachable
     Ac, bc = reach.rows_and_cut(_EDGE_Q0)[2](way)
     assert Ac.shape == (1, 3) and Ac[0] @ way[3] > bc[0]            # cut at the failing waypoint
+
+
+#: Executed chunk of the flow policy under ppc_auto, `drop` timing, delay 4 (MoveBench-Static-v1
+#: seed 18, reset at tick 194, commit 14bfa58) that the referee rejected at a reset with status
+#: ok: the arm stretched low at the workspace's y = 0.4 m edge, every gate of the oracle shut
+#: (increments under half the limit, joint 5 0.61 rad from its singularity, no joint near a limit).
+_STRETCH_Q0 = np.array([0.24845290184020996, 1.506427526473999, -2.425219774246216, -1.2841923236846924,
+                        -0.6102156043052673, 1.5155653953552246])
+_STRETCH_TCP0 = np.array([0.09304162046264576, 0.3926715733413756, 0.02772082540063424])
+_STRETCH_STEPS = np.array([[-0.0003214200198294326, 0.0043004089612248, -0.0060801269454760845],
+                           [6.498644276896337e-05, 0.003028017697399632, -0.004342338189580637],
+                           [0.000614706020074629, 0.0, 1.0045444577565926e-05],
+                           [0.0006467466439984276, 0.0, 1.0569048221196337e-05],
+                           [0.0003405157810806997, 0.0, 5.564663912389911e-06]])
+
+
+def test_cut_oracle_runs_the_ik_where_the_jacobian_is_near_singular(kin, reach):
+    """Small steps 6.5 cm inside the exact model, from a stretched arm whose 6-D Jacobian has a
+    singular value of 0.014: the linearised increments pass every other gate, yet the referee
+    loses the chunk at its second waypoint. The conditioning gate runs the IK, so it cuts."""
+    way = _STRETCH_TCP0 + np.cumsum(_STRETCH_STEPS, axis=0)
+    assert reach.margins(_STRETCH_Q0, way).max() < -0.06             # inside the exact model
+    assert abs(np.sin(_STRETCH_Q0[4])) > np.sin(WRIST_SINGULAR_RAD)  # outside the wrist gate
+    J = kin.jacobian(_STRETCH_Q0)
+    rhs = np.zeros((6, len(way)))
+    rhs[:3] = _STRETCH_STEPS.T
+    ratio = np.abs(np.linalg.solve(J, rhs)) / reach.step_limit_rad[:, None]
+    assert ratio.max() < LINEARISED_STEP_SHARE                      # under the step gate
+    assert np.linalg.svd(J, compute_uv=False)[-1] < SINGULAR_VALUE_GATE / 3
+    r = kin.check_reachable(_STRETCH_Q0, way)
+    assert r.first_failure == 1 and r.errors_m[1] > 2e-3            # the referee rejects
+    Ac, bc = reach.rows_and_cut(_STRETCH_Q0)[2](way)
+    assert Ac.shape == (1, 3) and Ac[0] @ way[1] > bc[0]            # cut at the failing waypoint
 
 
 def test_cut_oracle_skips_the_ik_away_from_singularities(kin, reach, monkeypatch):
