@@ -20,6 +20,7 @@ from the packed folder is the published one; ``movebench report --results <packe
 """
 from __future__ import annotations
 
+import json
 import lzma
 import os
 from collections.abc import Collection, Sequence
@@ -94,6 +95,41 @@ def packed_name(src: Path) -> str:
     return name + ".xz"
 
 
+#: A published folder's report (``movebench report`` / ``movebench ablate``): names its study.
+REPORT_JSON = "report.json"
+
+
+def _report_study(folder: Path) -> tuple[bool, str | None]:
+    """``(has a report, its study)``: ``report.json``'s ``"study"`` (None for a run's report)."""
+    f = folder / REPORT_JSON
+    if not f.is_file():
+        return False, None
+    try:
+        study = json.loads(f.read_text()).get("study")
+    except (OSError, ValueError, AttributeError):
+        return True, None
+    return True, study if isinstance(study, str) else None
+
+
+def _check_same_study(source: Path, is_study: bool, out: Path) -> None:
+    """Refuse to pack one study's records into a folder that publishes another's.
+
+    Packing beside published records is allowed (a run's second batch of wrappers into
+    the run's folder, docs/results.md); packing study A's variant folders into the folder
+    of study B (or of a run) would mix two reports' records silently.
+    """
+    has_out, out_study = _report_study(out)
+    if not has_out:
+        return
+    src_study = _report_study(source)[1] if is_study else None
+    if (src_study is not None and src_study == out_study) if is_study else out_study is None:
+        return                                   # the same study, or a run beside a run
+    what = f"study {src_study!r}" if src_study else ("a study without report.json" if is_study else "a run")
+    there = f"study {out_study!r}" if out_study else "a run"
+    raise ValueError(f"out: {out} publishes {there}; packing {what} ({source}) there would mix the two "
+                     "reports' records (pack into a folder of its own)")
+
+
 def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, *,
                  keep_trajectory: Collection[EpisodeKey] = ()) -> list[tuple[Path, Path, int]]:
     """Pack every results file of ``sources`` into ``dest``, keeping each file's sub-folder.
@@ -119,7 +155,8 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
     ------
     ValueError
         A source is not a folder or holds no results file; two sources would write the
-        same packed file; a packed file exists already.
+        same packed file; a packed file exists already; ``dest`` publishes another
+        study's report (its ``report.json``) than the source's.
     movebench.evaluation.results.CorruptResultsError
         A source file is not a results file (nothing written).
     """
@@ -131,6 +168,7 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
         if not s.is_dir():
             raise ValueError(f"results: {str(s)!r} is not a folder")
         folders = [s, *sorted(d for d in s.iterdir() if d.is_dir())]
+        _check_same_study(s, any(results_files(d) for d in folders[1:]), out)
         found = False
         for d in folders:
             for f in results_files(d):

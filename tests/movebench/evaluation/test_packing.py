@@ -1,6 +1,7 @@
 """Packed results files (movebench.evaluation.packing): lossless but for trajectories, read like plain ones."""
 from __future__ import annotations
 
+import json
 import lzma
 
 import pytest
@@ -108,6 +109,39 @@ def test_pack_folders_mirrors_variant_folders_and_checks_before_writing(tmp_path
         pack_folders([tmp_path / "empty"], tmp_path / "x")
     with pytest.raises(ValueError, match="not a folder"):
         pack_folders([tmp_path / "missing"], tmp_path / "x")
+
+
+def _report(folder, study=None):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "report.json").write_text(json.dumps({"episodes": 1} if study is None else {"study": study}))
+
+
+def test_pack_folders_never_mixes_two_reports_records(tmp_path):
+    study = tmp_path / "runs" / "latency"
+    _run(study / "open_loop_d0", [_record(0)])
+    _report(study, "latency")
+    run = _run(tmp_path / "runs" / "more", [_record(1)]).parent
+    other = tmp_path / "pub" / "latency_flow"                   # another study's published folder
+    _report(other, "latency_flow")
+    with pytest.raises(ValueError, match="publishes study 'latency_flow'; packing study 'latency'"):
+        pack_folders([study], other)
+    with pytest.raises(ValueError, match="publishes study 'latency_flow'; packing a run"):
+        pack_folders([run], other)
+    published_run = tmp_path / "pub" / "bc"
+    _report(published_run)
+    with pytest.raises(ValueError, match="publishes a run; packing study 'latency'"):
+        pack_folders([study], published_run)
+    (study / "report.json").unlink()
+    with pytest.raises(ValueError, match="a study without report.json"):
+        pack_folders([study], published_run)
+    assert not list(other.glob("*/*.xz")) and not list(published_run.glob("*.xz"))
+    # Beside the same study's or the same run's published records: allowed.
+    _report(study, "latency")
+    same = tmp_path / "pub" / "latency"
+    _report(same, "latency")
+    assert len(pack_folders([study], same)) == 1
+    assert len(pack_folders([run], published_run)) == 1
+    assert len(pack_folders([study], tmp_path / "pub" / "new")) == 1    # no report yet: a new folder
 
 
 def test_plain_and_packed_copies_of_a_run_are_refused_together(tmp_path):
