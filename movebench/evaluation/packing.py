@@ -99,35 +99,63 @@ def packed_name(src: Path) -> str:
 REPORT_JSON = "report.json"
 
 
-def _report_study(folder: Path) -> tuple[bool, str | None]:
-    """``(has a report, its study)``: ``report.json``'s ``"study"`` (None for a run's report)."""
+def _named_study(folder: Path, arg: str) -> tuple[bool, str | None]:
+    """``(folder has a report.json, the study it names)``; None: a run's report (``movebench report``)."""
     f = folder / REPORT_JSON
     if not f.is_file():
         return False, None
     try:
-        study = json.loads(f.read_text()).get("study")
-    except (OSError, ValueError, AttributeError):
-        return True, None
-    return True, study if isinstance(study, str) else None
+        report = json.loads(f.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{arg}: {f} is not a movebench report ({exc})") from None
+    if not isinstance(report, dict) or not isinstance(report.get("study", ""), str):
+        raise ValueError(f"{arg}: {f} is not a movebench report (a JSON object whose 'study', if any, is a name)")
+    return True, report.get("study")
 
 
-def _check_same_study(source: Path, is_study: bool, out: Path) -> None:
-    """Refuse to pack one study's records into a folder that publishes another's.
+def _policy(path: Path) -> str:
+    """The policy spec in a results file's header (its first line)."""
+    opener = lzma.open if path.name.endswith(PACKED_SUFFIX) else open
+    with opener(path, "rt") as f:
+        return str(json.loads(f.readline()).get("config", {}).get("policy", {}).get("spec"))
 
-    Packing beside published records is allowed (a run's second batch of wrappers into
-    the run's folder, docs/results.md); packing study A's variant folders into the folder
-    of study B (or of a run) would mix two reports' records silently.
+
+def _check_one_report(sources: Sequence[tuple[Path, bool]], out: Path, policies: Collection[str]) -> None:
+    """Refuse a packing that would mix two reports' records in ``out``.
+
+    Packing beside published records is allowed (a second batch of wrappers into a run's
+    folder, more variants into the same study's folder, docs/results.md); what is refused:
+    run and study folders in one call, two studies in one call, a study into a folder
+    whose ``report.json`` names another study (or a run's report; a study source must then
+    name its own), a run into a study's folder, and records of a policy that ``out``'s
+    packed records do not have. ``sources``: ``(folder, is a study)`` pairs.
     """
-    has_out, out_study = _report_study(out)
-    if not has_out:
-        return
-    src_study = _report_study(source)[1] if is_study else None
-    if (src_study is not None and src_study == out_study) if is_study else out_study is None:
-        return                                   # the same study, or a run beside a run
-    what = f"study {src_study!r}" if src_study else ("a study without report.json" if is_study else "a run")
-    there = f"study {out_study!r}" if out_study else "a run"
-    raise ValueError(f"out: {out} publishes {there}; packing {what} ({source}) there would mix the two "
-                     "reports' records (pack into a folder of its own)")
+    studies = [s for s, is_study in sources if is_study]
+    runs = [s for s, is_study in sources if not is_study]
+    if studies and runs:
+        raise ValueError(f"results: {runs[0]} is a run folder and {studies[0]} a study folder; "
+                         "pack each into a folder of its own")
+    names = {s: _named_study(s, "results")[1] for s in studies}
+    if len(set(names.values()) - {None}) > 1:
+        raise ValueError(f"results: {sorted(set(names.values()) - {None})} are different studies; "
+                         "pack each into a folder of its own")
+    has_report, out_study = _named_study(out, "out")
+    if has_report:
+        for s, name in names.items():
+            if name is None or name != out_study:
+                what = f"study {name!r}" if name else "a study without report.json"
+                there = f"study {out_study!r}" if out_study else "a run"
+                raise ValueError(f"out: {out} publishes {there}; packing {what} ({s}) there would mix the "
+                                 "two reports' records (pack into a folder of its own)")
+        if runs and out_study is not None:
+            raise ValueError(f"out: {out} publishes study {out_study!r}; packing a run ({runs[0]}) there "
+                             "would mix the two reports' records (pack into a folder of its own)")
+    if out.is_dir():
+        there = {_policy(f) for d in [out, *(d for d in out.iterdir() if d.is_dir())] for f in results_files(d)}
+        extra = sorted(set(policies) - there)
+        if there and extra:
+            raise ValueError(f"out: {out} holds records of {sorted(there)}; packing records of {extra} there "
+                             "would mix two policies' reports (pack into a folder of its own)")
 
 
 def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, *,
@@ -155,8 +183,11 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
     ------
     ValueError
         A source is not a folder or holds no results file; two sources would write the
-        same packed file; a packed file exists already; ``dest`` publishes another
-        study's report (its ``report.json``) than the source's.
+        same packed file; a packed file exists already; the packing would mix two
+        reports' records (:func:`_check_one_report`: run and study folders or two
+        studies in one call, ``dest``'s ``report.json`` naming another study or a run,
+        a study source without its ``report.json`` beside a published report, a policy
+        that ``dest``'s records do not have); a ``report.json`` that is not a report.
     movebench.evaluation.results.CorruptResultsError
         A source file is not a results file (nothing written).
     """
@@ -164,11 +195,12 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
         raise ValueError("results: expected at least one results folder")
     out = Path(dest)
     plan: dict[Path, Path] = {}
+    kinds: list[tuple[Path, bool]] = []
     for s in map(Path, sources):
         if not s.is_dir():
             raise ValueError(f"results: {str(s)!r} is not a folder")
         folders = [s, *sorted(d for d in s.iterdir() if d.is_dir())]
-        _check_same_study(s, any(results_files(d) for d in folders[1:]), out)
+        kinds.append((s, any(results_files(d) for d in folders[1:])))
         found = False
         for d in folders:
             for f in results_files(d):
@@ -182,6 +214,7 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
         if not found:
             raise ValueError(f"results: no results files (*{RESULTS_SUFFIX}) in {str(s)!r} or its sub-folders")
     parsed = {target: read_results(src) for target, src in plan.items()}
+    _check_one_report(kinds, out, {str(h.get("config", {}).get("policy", {}).get("spec")) for h, _ in parsed.values()})
     out_rows = []
     for target, (header, records) in parsed.items():
         _write_packed(target, header, records, keep_trajectory)

@@ -274,10 +274,11 @@ class ReachabilityRows:
         hi_safe = kin.q_upper[:6] - JOINT_LIMIT_MARGIN_RAD
 
         r2 = r * r
-        jac: list[np.ndarray] = []                                      # J(q0), once per reset
-        singular: list[bool] = []
+        jac: np.ndarray | None = None                                   # J(q0), once per reset
+        singular = wrist_singular
 
         def cut(waypoints_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            nonlocal jac, singular
             W = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
             d = W - c
             if (np.einsum("ij,ij->i", d, d) > r2).any():                # the ball is inside the model
@@ -286,19 +287,15 @@ class ReachabilityRows:
                     n = d[out] / np.linalg.norm(d[out], axis=1, keepdims=True)
                     return n, n @ c + r
             steps = np.diff(W, axis=0, prepend=p[None])
-            if not jac:
-                jac.append(kin.jacobian(q))
-                sigma_min = float(np.linalg.svd(jac[0], compute_uv=False)[-1])
-                singular.append(wrist_singular or sigma_min < SINGULAR_VALUE_GATE)
-            risky = singular[0]
-            if not risky:
+            if jac is None:
+                jac = kin.jacobian(q)
+                singular = singular or float(np.linalg.svd(jac, compute_uv=False)[-1]) < SINGULAR_VALUE_GATE
+            risky = singular
+            if not risky:                  # well-conditioned (sigma_min >= the gate): solve is safe
                 rhs = np.zeros((6, steps.shape[0]))
                 rhs[:3] = steps.T
-                try:                                                    # (6, k) rad per step
-                    dq = np.linalg.solve(jac[0], rhs)
-                    risky = bool((np.abs(dq) > gate[:, None]).any())
-                except np.linalg.LinAlgError:                           # exactly singular: check
-                    risky = True
+                dq = np.linalg.solve(jac, rhs)                          # (6, k) rad per step
+                risky = bool((np.abs(dq) > gate[:, None]).any())
             if not risky:
                 path = q[:, None] + np.cumsum(dq, axis=1)                # linearised joint path
                 risky = bool((path < lo_safe[:, None]).any() or (path > hi_safe[:, None]).any())

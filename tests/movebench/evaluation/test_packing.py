@@ -32,12 +32,12 @@ def _record(seed: int, *, success: bool = True, error: str | None = None) -> Epi
                          extra={"object": "banana", "target_speed_mps": 0.0, "trajectory": traj})
 
 
-def _run(folder, records):
+def _run(folder, records, config=CONFIG, name="scripted__open_loop.jsonl"):
     folder.mkdir(parents=True, exist_ok=True)
-    with ResultsFile(folder / "scripted__open_loop.jsonl", CONFIG) as f:
+    with ResultsFile(folder / name, config) as f:
         for r in records:
             f.append(r)
-    return folder / "scripted__open_loop.jsonl"
+    return folder / name
 
 
 def test_pack_keeps_every_field_but_the_trajectories(tmp_path):
@@ -142,6 +142,29 @@ def test_pack_folders_never_mixes_two_reports_records(tmp_path):
     assert len(pack_folders([study], same)) == 1
     assert len(pack_folders([run], published_run)) == 1
     assert len(pack_folders([study], tmp_path / "pub" / "new")) == 1    # no report yet: a new folder
+    # The same study name, another policy (the scripted and the flow latency studies): refused.
+    flow = {"policy": {"spec": "bc:checkpoints/flow_movebench"}, "wrapper": {"name": "open_loop"}}
+    flow_study = tmp_path / "runs" / "latency_flow_policy"
+    _run(flow_study / "open_loop_d1", [_record(0)], flow)
+    _report(flow_study, "latency")
+    with pytest.raises(ValueError, match=r"holds records of \['scripted'\]; packing records of \['bc:"):
+        pack_folders([flow_study], same)
+    flow_run = _run(tmp_path / "runs" / "flow_run", [_record(2)], flow, "bc_flow__open_loop.jsonl").parent
+    with pytest.raises(ValueError, match="two policies"):
+        pack_folders([flow_run], published_run)
+    # Two studies, or a study and a run, in one call: refused even into a fresh folder.
+    lucas = tmp_path / "runs" / "lucas"
+    _run(lucas / "off", [_record(0)])
+    _report(lucas, "lucas")
+    with pytest.raises(ValueError, match="different studies"):
+        pack_folders([study, lucas], tmp_path / "pub" / "two")
+    with pytest.raises(ValueError, match="a run folder and .* a study folder"):
+        pack_folders([run, lucas], tmp_path / "pub" / "two")
+    assert not (tmp_path / "pub" / "two").exists()
+    # A report.json that is not a report: named, not taken for a run's.
+    (published_run / "report.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="is not a movebench report"):
+        pack_folders([flow_run], published_run)
 
 
 def test_plain_and_packed_copies_of_a_run_are_refused_together(tmp_path):
