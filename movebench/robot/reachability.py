@@ -78,8 +78,8 @@ LINEARISED_STEP_SHARE = 0.5
 #: (m/rad and rad/rad mixed, as the IK's Newton step sees them): near any singularity,
 #: not only the wrist's, the linearised increments are small while the IK cannot follow
 #: (flow-policy chunks on Static under `drop` timing, the arm stretched at the workspace's
-#: edge: singular values 0.009-0.018, increments under half the limit, the IK lost at the
-#: first waypoint; followable chunks of held-out episodes: 0.032 and above;
+#: edge: singular values 0.009-0.018, increments under half the limit, the IK lost by the
+#: fourth waypoint; followable chunks of held-out episodes: 0.032 and above;
 #: docs/derivation.md, "What the gates' edges missed").
 SINGULAR_VALUE_GATE = 0.05
 
