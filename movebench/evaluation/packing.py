@@ -113,11 +113,16 @@ def _named_study(folder: Path, arg: str) -> tuple[bool, str | None]:
     return True, report.get("study")
 
 
+def _policy_spec(header: dict) -> str:
+    """The policy spec of a results file's header."""
+    return str(header.get("config", {}).get("policy", {}).get("spec"))
+
+
 def _policy(path: Path) -> str:
-    """The policy spec in a results file's header (its first line)."""
+    """The policy spec of a results file, from its header line alone (no record is read)."""
     opener = lzma.open if path.name.endswith(PACKED_SUFFIX) else open
     with opener(path, "rt") as f:
-        return str(json.loads(f.readline()).get("config", {}).get("policy", {}).get("spec"))
+        return _policy_spec(json.loads(f.readline()))
 
 
 def _check_one_report(sources: Sequence[tuple[Path, bool]], out: Path, policies: Collection[str]) -> None:
@@ -151,10 +156,10 @@ def _check_one_report(sources: Sequence[tuple[Path, bool]], out: Path, policies:
             raise ValueError(f"out: {out} publishes study {out_study!r}; packing a run ({runs[0]}) there "
                              "would mix the two reports' records (pack into a folder of its own)")
     if out.is_dir():
-        there = {_policy(f) for d in [out, *(d for d in out.iterdir() if d.is_dir())] for f in results_files(d)}
-        extra = sorted(set(policies) - there)
-        if there and extra:
-            raise ValueError(f"out: {out} holds records of {sorted(there)}; packing records of {extra} there "
+        held = {_policy(f) for d in [out, *(d for d in out.iterdir() if d.is_dir())] for f in results_files(d)}
+        extra = sorted(set(policies) - held)
+        if held and extra:
+            raise ValueError(f"out: {out} holds records of {sorted(held)}; packing records of {extra} there "
                              "would mix two policies' reports (pack into a folder of its own)")
 
 
@@ -199,11 +204,11 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
     for s in map(Path, sources):
         if not s.is_dir():
             raise ValueError(f"results: {str(s)!r} is not a folder")
-        folders = [s, *sorted(d for d in s.iterdir() if d.is_dir())]
-        kinds.append((s, any(results_files(d) for d in folders[1:])))
+        files = {d: results_files(d) for d in [s, *sorted(d for d in s.iterdir() if d.is_dir())]}
+        kinds.append((s, any(fs for d, fs in files.items() if d != s)))    # variant folders: a study
         found = False
-        for d in folders:
-            for f in results_files(d):
+        for d, fs in files.items():
+            for f in fs:
                 target = out / d.relative_to(s) / packed_name(f)
                 if target in plan:
                     raise ValueError(f"results: {f} and {plan[target]} would both be packed into {target}")
@@ -214,7 +219,7 @@ def pack_folders(sources: Sequence[str | os.PathLike], dest: str | os.PathLike, 
         if not found:
             raise ValueError(f"results: no results files (*{RESULTS_SUFFIX}) in {str(s)!r} or its sub-folders")
     parsed = {target: read_results(src) for target, src in plan.items()}
-    _check_one_report(kinds, out, {str(h.get("config", {}).get("policy", {}).get("spec")) for h, _ in parsed.values()})
+    _check_one_report(kinds, out, {_policy_spec(h) for h, _ in parsed.values()})
     out_rows = []
     for target, (header, records) in parsed.items():
         _write_packed(target, header, records, keep_trajectory)
