@@ -73,7 +73,12 @@ class PPCConfig:
         workspace_lo_m, workspace_hi_m : workspace box corners (m, world frame).
         qdot_max_radps : joint velocity limits (rad/s), one per Jacobian column.
         backend : QP backend name (``solvers`` registry).
-        solver_time_limit_s : per-solve time limit; past it the safe fallback is used.
+        solver_time_limit_s : per-solve time limit (s), or None for none. A solve the
+            limit stops without a solution falls back to the projected closed form; one
+            that converged past it is kept and flagged (``time_limit_exceeded``). How each
+            backend enforces it: docs/solvers.md (DAQP reads its clock every 32
+            iterations, and PPC problems take 1-20). The CVXPY reference backend needs
+            tens of ms: ``correct`` warns below its ``min_time_limit_s``; give it None.
     Stateful wrapper (SPEC §4)
         beta_in : inner EMA rate of the latch (the single free knob).
         beta_out : None (default: derived, ``1 - 2^(-K/T)``) or the outer EMA rate of
@@ -119,7 +124,7 @@ class PPCConfig:
     workspace_hi_m: tuple[float, float, float] = (0.4, 0.4, 0.3)
     qdot_max_radps: tuple[float, ...] = XARM6_QDOT_MAX_RADPS
     backend: str = "daqp"
-    solver_time_limit_s: float = 1e-3
+    solver_time_limit_s: float | None = 1e-3
     beta_in: float = 0.3
     latch_sticky: Literal["prior", "paper"] = "prior"
     beta_out: float | None = None

@@ -20,14 +20,17 @@ Modes (one cost, SPEC §2):
 
 Decisions (docs/api.md): constraints hold on the *returned* chunk (the warped real
 chunk); ``(alpha, K_exec)`` is a consistent pair in every mode (docs/derivation.md
-"Consistent window"); zero target motion returns the input rows bit for bit in every
-mode. The stateful :class:`ppc_opt.PPC` calls :func:`_correct`, which adds the
+"Consistent window"); zero target motion returns the input rows bit for bit in
+``"closed"``, and in ``"qp"`` / ``"auto"`` whenever those rows meet every enabled
+constraint (otherwise the QP's nearest safe chunk, ``fallback_reason`` "input chunk
+violates ..."). The stateful :class:`ppc_opt.PPC` calls :func:`_correct`, which adds the
 wrapper's plumbing (path weight, window cap, alpha filter, latency lead, its own
 backend instance).
 """
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from time import perf_counter
@@ -96,7 +99,10 @@ class Correction:
         Path offsets added to the warped chunk (m/step). For a projected or fallback
         result: the effective offsets, ``chunk[:, :3]`` minus the warped plan.
     residual : (3,) array
-        ``v - (alpha-1) dp``: target motion left to the path channel (m/step).
+        ``v - (alpha-1) dp``: target motion left to the path channel (m/step). Under
+        ``config.alpha_fixed`` the closed form's path channel keeps the *dynamic* pace's
+        residual, ``v - t dp`` with the pace law's ``t`` (docs/derivation.md), and this
+        field holds that one; a QP result holds it at the executed alpha.
     dp : (3,) array
         Representative planned per-step TCP displacement used (m/step).
     mode_used : str
@@ -389,7 +395,7 @@ def _correct(
         else:
             dp = _add_reduce(chunk[: ctx.K, :3], axis=0) / ctx.K # = mean, without its overhead
     else:
-        dp = check_vec3("dp", dp, "m/step")
+        dp = check_vec3("dp", dp, "m/step").copy()  # the record must not share the caller's buffer
     if tcp is not None:
         tcp = check_vec3("tcp", tcp, "m")
     if jacobian is not None:
@@ -410,7 +416,7 @@ def _correct(
         v = v * (ctx.vcap / math.sqrt(nv2))
     if accel is None and nv2 == 0.0:
         if mode == "closed":
-            return _identity(chunk, ctx, kexec_cap, dp, v, None, t0, names)
+            return _identity(chunk, ctx, kexec_cap, dp, v.copy(), None, t0, names)
         return _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver, reach)
 
     cf = solve_closed(dp, v, accel, cfg, lam=lam, kexec_cap=kexec_cap, alpha_filter=alpha_filter,
@@ -525,7 +531,7 @@ def _static(chunk, ctx, kexec_cap, dp, v, t0, names, tcp, jacobian, lam, solver,
         return replace(out, fallback_reason=reason)
     active = tuple(k for k, m in margins.items() if -ACTIVE_TOL <= m <= FEAS_TOL)
     return _new_correction(
-        chunk=chunk[:n].copy(), alpha=1.0, k_exec=n, deltas=np.zeros((n, 3)), residual=v, dp=dp,
+        chunk=chunk[:n].copy(), alpha=1.0, k_exec=n, deltas=np.zeros((n, 3)), residual=v.copy(), dp=dp,
         mode_used="identity", enabled_constraints=names, active_constraints=active, status="ok",
         solver_status=None, iterations=0, time_s=perf_counter() - t0, fallback_reason=None, bypass_reason=None)
 
@@ -542,6 +548,11 @@ class _Solves:
     def __init__(self, solver: Backend, cfg: PPCConfig):
         self.solver = solver
         self.limit = cfg.solver_time_limit_s
+        if self.limit is not None and self.limit < solver.min_time_limit_s:
+            warnings.warn(f"backend {solver.name!r} needs up to {solver.min_time_limit_s:g} s per PPC problem; "
+                          f"config.solver_time_limit_s = {self.limit:g} s stops most solves, which then fall "
+                          "back to the projected closed form (set solver_time_limit_s=None to use its answers)",
+                          RuntimeWarning, stacklevel=4)
         self.backend = cfg.backend
         self.iterations = 0
         self.status: str | None = None

@@ -112,8 +112,13 @@ def _flag(name: str, value: object) -> None:
 
 def _check_switches(cfg: PPCConfig, T: int, K: int) -> None:
     """The ablation / study switches of issue 11 (docs/wrapper.md, docs/derivation.md)."""
-    for name in ("lucas_branch", "use_latch"):
+    for name in ("lucas_branch", "use_latch", "use_alpha", "use_delta", "alpha_cos_theta", "delta_perp_projection"):
         _flag(f"config.{name}", getattr(cfg, name))
+    b_in = cfg.beta_in
+    if isinstance(b_in, (bool, np.bool_)) or not isinstance(b_in, numbers.Real) or not 0.0 < b_in < 1.0:
+        raise PPCInputError("config.beta_in", "an EMA rate in (0, 1)", repr(b_in))
+    if cfg.latch_sticky not in ("prior", "paper"):
+        raise PPCInputError("config.latch_sticky", "'prior' or 'paper'", repr(cfg.latch_sticky))
     if cfg.alpha_fixed is not None:
         if isinstance(cfg.alpha_fixed, (bool, np.bool_)) or not isinstance(cfg.alpha_fixed, numbers.Real):
             raise PPCInputError("config.alpha_fixed", f"None or a pace factor in [1, T/K] = [1, {T / K:g}]",

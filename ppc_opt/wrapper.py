@@ -24,6 +24,7 @@ call per env step. docs/wrapper.md has the derivations and decisions; in short:
 from __future__ import annotations
 
 import math
+import numbers
 import time
 import warnings
 from collections import deque
@@ -80,7 +81,9 @@ class ResetTrace:
     grasp : bool
         The grasp gate fired (latch reset).
     gate_reason : str or None
-        ``"grasp"``, ``"nu_teleport"``, ``"nu_jump"`` or ``"grasp+nu_..."``.
+        ``"grasp"`` (TCP within the grasp radius), ``"holding"`` (the gripper holds the
+        object: ``PPC.correct(holding=True)``), ``"nu_teleport"``, ``"nu_jump"``, or a
+        grasp gate and a nu_t gate together (``"grasp+nu_..."``, ``"holding+nu_..."``).
     kalman_gain : float
         ``K_kal`` of this reset (0 for a bypass: no measurement).
     accel_gain : float
@@ -154,6 +157,11 @@ def _vec3(name: str, x: Any, unit: str) -> tuple[np.ndarray, list[float]]:
     return a, t
 
 
+
+def _is_real(x: object) -> bool:
+    """A real number (Python or NumPy scalar), not a bool."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
 class PPC:
     """Stateful Pace-and-Path Correction wrapper around :func:`ppc_opt.correct`.
 
@@ -197,8 +205,6 @@ class PPC:
         if mode not in _MODES:
             raise PPCInputError("mode", "one of 'closed', 'qp', 'auto'", repr(mode))
         validate_config(cfg)
-        if not 0.0 < cfg.beta_in < 1.0:
-            raise PPCInputError("config.beta_in", "an EMA rate in (0, 1)", cfg.beta_in)
         if not (cfg.grasp_radius_m >= 0.0 and math.isfinite(cfg.grasp_radius_m)):
             raise PPCInputError("config.grasp_radius_m", "a finite radius >= 0 (m)", cfg.grasp_radius_m)
         if not cfg.jump_threshold_m > 0.0:
@@ -325,10 +331,11 @@ class PPC:
                           "jacobian= for the joint-velocity constraint. q will be removed.",
                           DeprecationWarning, stacklevel=2)
         _, vt = _vec3("v", v, "m/step")
-        if not (isinstance(v_var, (int, float)) and v_var >= 0.0 and not math.isnan(v_var)):
-            raise PPCInputError("v_var", "a per-axis variance >= 0 in (m/step)^2", v_var)
-        if not (isinstance(accel_var, (int, float)) and accel_var >= 0.0 and math.isfinite(accel_var)):
-            raise PPCInputError("accel_var", "a finite per-axis variance >= 0 in (m/step^2)^2", accel_var)
+        if not (_is_real(v_var) and v_var >= 0.0 and not math.isnan(v_var)):
+            raise PPCInputError("v_var", "a per-axis variance >= 0 in (m/step)^2", repr(v_var))
+        if not (_is_real(accel_var) and accel_var >= 0.0 and math.isfinite(accel_var)):
+            raise PPCInputError("accel_var", "a finite per-axis variance >= 0 in (m/step^2)^2", repr(accel_var))
+        v_var, accel_var = float(v_var), float(accel_var)  # NumPy scalars (float32 ...) included
         a_gain = 1.0
         if accel is not None and accel_var > 0.0:
             a_arr, at = _vec3("accel", accel, "m/step^2")

@@ -128,6 +128,10 @@ class Backend(abc.ABC):
     name: ClassVar[str] = ""
     #: Whether the backend imposes ``QPProblem.cones`` exactly (else it uses the rows they replace).
     supports_cones: ClassVar[bool] = False
+    #: Shortest per-solve time limit (s) the backend meets on a PPC problem; 0: any
+    #: (the real-time backends solve in well under SPEC §5's ~1 ms). ``ppc_opt`` warns
+    #: when given a shorter limit, since most solves would then stop and fall back.
+    min_time_limit_s: ClassVar[float] = 0.0
     defaults: ClassVar[dict[str, Any]] = {}
     #: Workspaces kept per instance (least recently used is dropped first). PPC
     #: alternates between a handful of window lengths, each its own structure.

@@ -181,6 +181,9 @@ class CVXPYBackend(Backend):
 
     name = "cvxpy"
     supports_cones = True
+    # Re-canonicalisation plus Clarabel: 12 / 31 / 190 ms (P10 / median / P90) per PPC
+    # problem on the 2-core machine under load (docs/solvers.md).
+    min_time_limit_s = 0.2
     defaults: ClassVar[dict[str, Any]] = {
         "use_cones": True, "tol": 1e-13, "retry_tol": 1e-11, "tol_feas": 1e-10,
         "max_iter": 200, "cost_scale_max": 1e4, "solver_options": {},

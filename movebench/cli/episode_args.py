@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from movebench.evaluation.spec import MAX_STEPS, WRAPPER_OPTION_FIELDS, EvalSpec, SpecError
+from movebench.evaluation.spec import MAX_STEPS, POLICY_FORMS, WRAPPER_OPTION_FIELDS, EvalSpec, SpecError
 from movebench.wrappers import FLOW_ONLY_WRAPPERS, WRAPPER_NAMES
 from movebench.wrappers.velocity import V_MAX_MPS
 
@@ -64,7 +64,7 @@ def add_episode_args(p: argparse.ArgumentParser, *, wrappers_help: str | None = 
     the same values, and a flag added for evaluations is a flag of the video at once.
     Which episodes run (envs, trials, seeds) is each command's own.
     """
-    p.add_argument("--policy", default="scripted", help="'scripted', 'bc:PATH' or 'lerobot:PATH'")
+    p.add_argument("--policy", default="scripted", help=POLICY_FORMS)
     p.add_argument("--wrappers", default="open_loop,ppc_auto",
                    help=wrappers_help or f"'all' ({', '.join(ALL_WRAPPERS)}) or comma-separated from "
                                          f"{KNOWN_WRAPPERS}")

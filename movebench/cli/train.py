@@ -164,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
                                **{k: v for k, v in policy.metadata.items() if k not in ("train_config",)},
                                "policy_dir": str(policy_dir), "curve_csv": str(csv_path), "curve_png": str(png_path)}
     if args.eval_envs:
-        summary["evaluation"] = evaluate(policy, parse_env_ids(args.eval_envs), args.eval_seeds,
+        summary["evaluation"] = evaluate(policy, parse_env_ids(args.eval_envs, flag="--eval-envs"), args.eval_seeds,
                                          horizon=args.eval_horizon, delay_steps=args.eval_delay, log=log)
     (out / SUMMARY_JSON).write_text(json.dumps(summary, indent=1))
     if log:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from movebench.cli.common import parse_env_ids
-from movebench.cli.episode_args import ALL_WRAPPERS, add_episode_args, spec_error_exit, spec_from_args
+from movebench.cli.episode_args import KNOWN_WRAPPERS, add_episode_args, spec_error_exit, spec_from_args
 from movebench.evaluation.spec import SpecError
 from movebench.reporting.video import (
     DEFAULT_SIZE_PX,
@@ -27,7 +27,8 @@ def add_parser(sub) -> None:
     """Declare ``movebench video``: the episode flags of ``movebench eval``
     (:func:`movebench.cli.episode_args.add_episode_args`) plus the video's own."""
     p = sub.add_parser("video", help="render chosen episodes, one panel per wrapper, as MP4")
-    add_episode_args(p, wrappers_help=f"panels, left to right: 'all' or comma-separated from {ALL_WRAPPERS}")
+    add_episode_args(p, wrappers_help=f"panels, left to right: 'all' or comma-separated from {KNOWN_WRAPPERS} "
+                                        "(rtc, rtc_ppc: a flow policy)")
     p.add_argument("--env", required=True, help="one environment, e.g. MovingHard or MoveBench-MovingHard-v1")
     p.add_argument("--seed", required=True, help="episode seed, or comma-separated seeds (one video each)")
     p.add_argument("--out", required=True, help="output folder (or a .mp4 path for a single seed)")
@@ -51,7 +52,7 @@ def _parse_seeds(spec: str) -> list[int]:
 
 def run(args) -> int:
     """``movebench video``: one MP4 per seed; print each panel's record summary."""
-    envs = parse_env_ids(args.env)
+    envs = parse_env_ids(args.env, flag="--env")
     if len(envs) != 1:
         raise SystemExit(f"--env: expected one environment, got {args.env!r}")
     seeds = _parse_seeds(args.seed)
@@ -73,7 +74,7 @@ def run(args) -> int:
     status = 0
     try:
         renderer = VideoRenderer(spec, envs[0], size_px=size_px)
-    except SpecError as exc:  # e.g. a checkpoint folder that holds no loadable policy
+    except SpecError as exc:  # a checkpoint folder that holds no policy, rtc on a policy without a flow head
         raise spec_error_exit("video", exc) from exc
     with renderer:
         for seed in seeds:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import ast
 import inspect
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass
@@ -43,7 +44,11 @@ MAX_STEPS = MAX_EPISODE_STEPS
 
 
 #: Policy kinds of :attr:`EvalSpec.policy` and whether each takes a ``:PATH``.
-POLICY_KINDS: dict[str, bool] = {"scripted": False, "bc": True, "lerobot": True}
+POLICY_KINDS: dict[str, bool] = {"scripted": False, "bc": True, "lerobot": True, "py": True}
+#: The forms of :attr:`EvalSpec.policy`, for error messages and help texts.
+POLICY_FORMS = "'scripted', 'bc:PATH', 'lerobot:PATH' or 'py:MODULE:FACTORY'"
+#: ``py:`` target: an importable module and a callable in it (dotted attributes allowed).
+_PY_TARGET = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
 
 
 class SpecError(ValueError):
@@ -71,7 +76,10 @@ class EvalSpec:
     ----------
     policy : str
         ``"scripted"`` (the embedded dynamics-blind planner), ``"bc:PATH"`` (a learned
-        chunk policy checkpoint) or ``"lerobot:PATH"`` (a local LeRobot checkpoint).
+        chunk policy checkpoint), ``"lerobot:PATH"`` (a local LeRobot checkpoint) or
+        ``"py:MODULE:FACTORY"`` (your own: ``FACTORY()`` in the importable ``MODULE``
+        returns a :class:`movebench.policies.base.ChunkPolicy`; docs/evaluation.md
+        "Your own policy").
     wrappers : tuple of str
         Names from :data:`movebench.wrappers.WRAPPER_NAMES`.
     envs : tuple of str
@@ -287,8 +295,12 @@ def check_policy_spec(spec: str) -> None:
     """
     kind, sep, path = spec.partition(":")
     if kind not in POLICY_KINDS or POLICY_KINDS[kind] != bool(path) or (sep and not path):
-        raise SpecError("policy", f"expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
-    if path and not Path(path).is_dir():
+        raise SpecError("policy", f"expected {POLICY_FORMS}, got {spec!r}")
+    if kind == "py":
+        if not _PY_TARGET.fullmatch(path):
+            raise SpecError("policy", f"{spec!r}: expected py:MODULE:FACTORY, e.g. "
+                            "'py:my_lab.policies:make_policy' (an importable module, a callable in it)")
+    elif path and not Path(path).is_dir():
         raise SpecError("policy", f"{spec!r}: no checkpoint folder at {path!r}")
 
 
@@ -396,8 +408,11 @@ def ppc_config(spec: str = "") -> PPCConfig:
 
 
 def policy_name(spec: str) -> str:
-    """Short name of a policy spec used in episode keys (``scripted``, ``bc:<dir name>``)."""
+    """Short name of a policy spec used in episode keys (``scripted``, ``bc:<dir name>``,
+    ``py:MODULE:FACTORY`` whole)."""
     kind, _, path = spec.partition(":")
+    if kind == "py":
+        return spec
     return kind if not path else f"{kind}:{Path(path).name}"
 
 

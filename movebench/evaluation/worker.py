@@ -9,6 +9,8 @@ between the driver and a worker on another machine.
 """
 from __future__ import annotations
 
+import importlib
+import inspect
 import os
 import platform
 from dataclasses import asdict
@@ -21,7 +23,7 @@ from movebench.envs import register_envs
 from movebench.evaluation.checker import ChunkChecker
 from movebench.evaluation.episode import run_episode
 from movebench.evaluation.results import EpisodeKey, EpisodeRecord, code_version, json_safe
-from movebench.evaluation.spec import MAX_STEPS, EvalSpec, SpecError, make_velocity, ppc_config
+from movebench.evaluation.spec import MAX_STEPS, POLICY_FORMS, EvalSpec, SpecError, make_velocity, ppc_config
 from movebench.evaluation.spec import WRAPPER_OPTION_FIELDS as SPEC_OPTION_FIELDS
 from movebench.policies.scripted import ScriptedChunkPolicy
 from movebench.robot.kinematics import XArm6Kinematics
@@ -188,7 +190,49 @@ def make_policy(spec: str):
             return LeRobotChunkPolicy.from_pretrained(path)
         except LeRobotCheckpointError as exc:
             raise SpecError("policy", f"{spec!r}: {exc}") from exc
-    raise SpecError("policy", f"expected 'scripted', 'bc:PATH' or 'lerobot:PATH', got {spec!r}")
+    if kind == "py" and path:
+        return _imported_policy(spec, path)
+    raise SpecError("policy", f"expected {POLICY_FORMS}, got {spec!r}")
+
+
+def _imported_policy(spec: str, target: str):
+    """``FACTORY()`` of ``py:MODULE:FACTORY``, checked against the chunk-policy protocol.
+
+    Every worker process imports and calls the factory itself (only the spec text
+    travels), so it must build the same policy in each: no arguments, seeded by
+    ``reset(seed)``.
+    """
+    module_name, _, attr = target.partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise SpecError("policy", f"{spec!r}: cannot import module {module_name!r} ({exc}); "
+                        "is it installed or on PYTHONPATH?") from exc
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise SpecError("policy", f"{spec!r}: module {module_name!r} has no {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise SpecError("policy", f"{spec!r}: {attr!r} is a {type(obj).__name__}; expected a callable "
+                        "taking no arguments that returns a chunk policy")
+    try:
+        inspect.signature(obj).bind()
+    except TypeError as exc:
+        raise SpecError("policy", f"{spec!r}: {attr} cannot be called without arguments ({exc}); give a "
+                        "factory that takes none (wrap your constructor in a function)") from None
+    except ValueError:  # no signature to read (some builtins): call it and see
+        pass
+    policy = obj()
+    size = getattr(policy, "chunk_size", None)
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise SpecError("policy", f"{spec!r}: {attr}() returned {type(policy).__name__} whose chunk_size is "
+                        f"{size!r}; expected an int >= 1 (rows per chunk, movebench.policies.base.ChunkPolicy)")
+    missing = [m for m in ("reset", "predict_chunk") if not callable(getattr(policy, m, None))]
+    if missing:
+        raise SpecError("policy", f"{spec!r}: {attr}() returned {type(policy).__name__} without {missing}; "
+                        "a chunk policy has reset(seed) and predict_chunk(obs) -> (chunk_size, 7) "
+                        "(movebench.policies.base.ChunkPolicy)")
+    return policy
 
 
 def policy_config(spec: str, policy: Any) -> dict[str, Any]:

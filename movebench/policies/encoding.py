@@ -278,7 +278,10 @@ def read_meta(folder: str | Path, expected_format: str | tuple[str, ...]) -> dic
     meta_path, weights_path = folder / META_FILE, folder / WEIGHTS_FILE
     for p in (meta_path, weights_path):
         if not p.is_file():
-            raise CheckpointError(f"policy checkpoint {folder}: missing {p.name}")
+            # `movebench train --out DIR` writes the policy to DIR/policy: name that folder.
+            hint = (f" ({folder / 'policy'} holds one: `movebench train --out DIR` saves its policy "
+                    f"in DIR/policy)" if (folder / "policy" / p.name).is_file() else "")
+            raise CheckpointError(f"policy checkpoint {folder}: missing {p.name}{hint}")
     try:
         meta = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:

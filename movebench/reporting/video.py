@@ -257,6 +257,13 @@ class VideoRenderer:
         except BaseException:
             env.close()
             raise
+        try:
+            for w in spec.wrappers:  # a wrapper the policy cannot take (rtc without a flow head) fails now
+                self.worker.wrapper(w)
+        except BaseException:
+            self.worker.close()
+            env.close()
+            raise
         self.worker.envs[env_id] = env  # the worker's env of env_id: worker.close() closes it
         try:
             t0 = time.perf_counter()  # set-up outside the episodes, so frames/s measure frames

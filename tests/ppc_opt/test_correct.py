@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -349,7 +350,9 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
     chunk, v, tcp = _binding_case()
     tight = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
     free = PPCConfig(backend=backend, solver_time_limit_s=None)
-    c = _correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # cvxpy's "needs up to 0.2 s": meant here
+        c = _correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
     ref = _correct(chunk, v, mode="qp", tcp=tcp, config=free, solver=solvers.backend_class(backend)())
     assert ref.status == "ok" and not ref.time_limit_exceeded
     if c.solver_status == "solved":
@@ -359,6 +362,27 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
     else:
         assert c.solver_status == "time_limit" and c.mode_used == "fallback"
         assert not c.time_limit_exceeded and c.fallback_reason == f"solver {backend}: time_limit"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_default_time_limit_warns_only_for_a_backend_that_cannot_meet_it(backend):
+    """The shipped 1 ms limit: the real-time backends solve the binding case silently;
+    the CVXPY reference (``min_time_limit_s`` 0.2 s) is warned about, since its solves
+    stop at the limit and fall back."""
+    chunk, v, tcp = _binding_case()
+    cfg = PPCConfig(backend=backend)
+    assert cfg.solver_time_limit_s == 1e-3
+    solver = solvers.backend_class(backend)()
+    if solver.min_time_limit_s > cfg.solver_time_limit_s:
+        with pytest.warns(RuntimeWarning, match=f"backend '{backend}' needs up to .*solver_time_limit_s=None"):
+            _correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solver)
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            out = _correct(chunk, v, mode="qp", tcp=tcp, config=cfg, solver=solver)
+        assert out.status == "ok" and out.mode_used == "qp"
+    assert [n for n in BACKENDS if solvers.backend_class(n).min_time_limit_s > 0] == (
+        ["cvxpy"] if "cvxpy" in BACKENDS else [])
 
 
 # ---------------------------------------------------------------- consistent (alpha, K_exec)

@@ -383,11 +383,26 @@ def test_bad_input_raises_naming_the_argument():
         ppc.correct(chunk, np.zeros(3), obj_pos=np.zeros(3))     # grasp gate needs a TCP
     with pytest.raises(PPCInputError, match="^v_var"):
         ppc.correct(chunk, np.zeros(3), v_var=-1.0)
+    with pytest.raises(PPCInputError, match="^v_var.*got True"):
+        ppc.correct(chunk, np.zeros(3), v_var=True)
+    with pytest.raises(PPCInputError, match="^accel_var"):
+        ppc.correct(chunk, np.zeros(3), accel_var=np.float32(np.inf))
     with pytest.raises(PPCInputError, match="^p_tcp"):
         ppc.observe_tcp([0.0, math.inf, 0.0])
     with pytest.raises(PPCInputError, match="^chunk"):
         ppc.correct(chunk[:, :6], np.array([0.001, 0.0, 0.0]))
     assert len(ppc.trace) == 0                                    # nothing recorded
+
+
+def test_numpy_scalar_variances_are_numbers():
+    # A tracker's float32 variance is as good as a Python float (it was refused once).
+    chunk, v = _fixed_chunk(), np.array([0.002, 0.0, 0.0])
+    out32 = PPC(mode="closed").correct(chunk, v, v_var=np.float32(1e-6), accel=np.full(3, 1e-5),
+                                       accel_var=np.float32(1e-12))
+    out64 = PPC(mode="closed").correct(chunk, v, v_var=float(np.float32(1e-6)), accel=np.full(3, 1e-5),
+                                       accel_var=float(np.float32(1e-12)))
+    assert out32.chunk.tobytes() == out64.chunk.tobytes()
+    assert not np.array_equal(out32.chunk, chunk[: out32.k_exec])   # a correction, not a pass-through
 
 
 def test_a_failed_call_changes_no_state():
@@ -417,6 +432,11 @@ def test_a_failed_call_changes_no_state():
     (dict(kalman_beta_revert=2.0), "config.kalman_beta_revert"),
     (dict(dp_source="vision"), "config.dp_source"),
     (dict(K=4, H_eff=3), "config.K"),
+    (dict(latch_sticky="sticky"), "config.latch_sticky"),
+    (dict(use_delta=1), "config.use_delta"),
+    (dict(use_alpha="no"), "config.use_alpha"),
+    (dict(alpha_cos_theta=None), "config.alpha_cos_theta"),
+    (dict(delta_perp_projection=0), "config.delta_perp_projection"),
 ])
 def test_bad_config_raises(kwargs, name):
     with pytest.raises(PPCInputError, match=f"^{name}"):

@@ -8,7 +8,7 @@ import pytest
 
 from movebench.evaluation.results import EpisodeKey, ResultsConfigMismatch, record_outcome
 from movebench.evaluation.runner import load_records, run_eval
-from movebench.evaluation.spec import EvalSpec, parse_velocity, policy_name
+from movebench.evaluation.spec import EvalSpec, SpecError, parse_velocity, policy_name
 
 pytestmark = pytest.mark.sim
 
@@ -165,6 +165,41 @@ def test_bad_specs_are_refused():
     assert EvalSpec(envs=("MoveBench-Static-v1",), trials=2).keys("open_loop") == [
         EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 0),
         EpisodeKey("MoveBench-Static-v1", "scripted", "open_loop", 1)]
+
+
+# ------------------------------------------------------------------ your own policy: py:MODULE:FACTORY
+
+SCRIPTED_BY_IMPORT = "py:movebench.policies.scripted:ScriptedChunkPolicy"
+
+
+def test_an_imported_policy_runs_the_same_episodes_as_the_built_in_one(tmp_path, smoke_run):
+    # The embedded planner named by its import path: the same actions, so the same episode.
+    _, built_in = smoke_run
+    spec = EvalSpec(policy=SCRIPTED_BY_IMPORT, envs=("MoveBench-MovingHard-v1",), trials=1, wrappers=("ppc_auto",))
+    (rec,) = run_eval(spec, tmp_path, progress=False)
+    assert rec.key == EpisodeKey("MoveBench-MovingHard-v1", SCRIPTED_BY_IMPORT, "ppc_auto", 0)
+    assert rec.error is None
+    ref = next(r for r in built_in if r.key == EpisodeKey("MoveBench-MovingHard-v1", "scripted", "ppc_auto", 0))
+    assert (rec.success, rec.steps, rec.policy_calls) == (ref.success, ref.steps, ref.policy_calls)
+    assert np.array_equal(np.array(rec.extra["trajectory"]["tcp"]), np.array(ref.extra["trajectory"]["tcp"]))
+    assert [p.name for p in tmp_path.glob("*.jsonl")] == [
+        "py_movebench.policies.scripted_ScriptedChunkPolicy__ppc_auto.jsonl"]
+
+
+@pytest.mark.parametrize("policy, match", [
+    ("py:movebench.policies.scripted", "expected py:MODULE:FACTORY"),
+    ("py:no_such_module_here:make", "cannot import module 'no_such_module_here'"),
+    ("py:movebench.policies.scripted:NoSuchFactory", "has no 'NoSuchFactory'"),
+    ("py:math:pi", "'pi' is a float; expected a callable"),
+    ("py:movebench.policies.base:Snapshot", "cannot be called without arguments"),
+    ("py:builtins:object", "chunk_size is None; expected an int >= 1"),
+])
+def test_a_bad_imported_policy_is_refused_before_running(tmp_path, policy, match):
+    spec_env = ("MoveBench-Static-v1",)
+    with pytest.raises(SpecError, match=match) as e:
+        run_eval(EvalSpec(policy=policy, envs=spec_env, trials=1, wrappers=("open_loop",)), tmp_path, progress=False)
+    assert e.value.field == "policy"
+    assert not list(tmp_path.iterdir())  # nothing was written
 
 
 # ------------------------------------------------------------------ PPC config of a run
