@@ -94,11 +94,11 @@ def consistent_window(t_of: Callable[[int], float], n0: int, T: int, K: int, H_e
     """
     t_max = T / K - 1.0
 
-    def f(n: int, t: float) -> int:
+    def f(t: float) -> int:  # the window the pace factor 1 + t (clamped) asks for
         return k_exec(1.0 + min(max(t, 0.0), t_max), T, K, H_eff, cap)
 
     t = t_of(n0)
-    fn = f(n0, t)
+    fn = f(t)
     if fn == n0:
         return n0, t, False
     step = 1 if fn > n0 else -1
@@ -106,7 +106,7 @@ def consistent_window(t_of: Callable[[int], float], n0: int, T: int, K: int, H_e
     for _ in range(T):
         m = n + step
         tm = t_of(m)
-        fm = f(m, tm)
+        fm = f(tm)
         if fm == m:
             return m, tm, False
         if (fm > m) != (step > 0):

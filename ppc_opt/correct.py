@@ -388,7 +388,7 @@ def _correct(
     if kexec_cap is not None:
         kexec_cap = check_cap(kexec_cap)
     if lead_steps:
-        lead_steps = check_lead(lead_steps, cfg)
+        lead_steps = check_lead(lead_steps)
     if dp is None:
         if ctx.K == 2:                                           # the default: two rows, one op
             dp = (chunk[0, :3] + chunk[1, :3]) * 0.5

@@ -28,6 +28,9 @@ def blind_chunk(tcp: np.ndarray, target: np.ndarray, speed_mps: float, T: int = 
     offset = target - tcp
     dist = float(np.linalg.norm(offset))
     chunk = np.zeros((T, 7))
+    if dist == 0.0:  # already at the target: hold still, gripper open
+        chunk[:, 6] = 1.0
+        return chunk
     remaining = dist
     for k in range(T):
         move = min(step, remaining)
@@ -76,8 +79,12 @@ def scene(title: str, speed_mps: float, obj_speed_mps: float) -> tuple[str, list
 
 
 def main() -> None:
-    from rich.console import Console
-    from rich.table import Table
+    try:  # the tables need rich, which comes with the sim extra, not with ppc_opt's own dependencies
+        from rich.console import Console
+        from rich.table import Table
+    except ImportError:
+        raise SystemExit("python -m ppc_opt.example_correction prints its tables with rich: "
+                         "pip install rich (or the project's sim extra, pip install 'ppc-opt[sim]')") from None
 
     console = Console(width=140)
     console.print("[bold]PPC-Opt example correction[/bold]: a dynamics-blind 16-step chunk toward an object moving "

@@ -79,7 +79,6 @@ class _Structure:
     P: np.ndarray            # (1+3n, 1+3n) with the s row/column to be filled per call
     S3: np.ndarray           # (3n, 3n) kron(S, I3): waypoint j = sum of the first j steps
     I3n: np.ndarray          # (3n, 3n) identity
-    ones_n: np.ndarray       # (n, 1)
     neg_w: np.ndarray        # (n, 1)  -w
     d_diag: np.ndarray       # flat indices of the d diagonal of P
 
@@ -96,13 +95,12 @@ def _structure(n: int) -> _Structure:
     P[1:, 1:] = np.kron(StS, np.eye(3))          # + lam on the d diagonal, per call (lam varies)
     S3 = np.kron(np.tril(np.ones((n, n))), np.eye(3))
     I3n = np.eye(3 * n)
-    ones_n = np.ones((n, 1))
-    for arr in (c, rev1, rev2, P, S3, I3n, ones_n):
+    for arr in (c, rev1, rev2, P, S3, I3n):
         arr.flags.writeable = False
     d_diag = np.arange(1, 1 + 3 * n) * (1 + 3 * n + 1)            # flat indices of P's d diagonal
     d_diag.flags.writeable = False
     return _Structure(n=n, c=c, sum_j2=float(c @ c), sum_j3=float(c @ (c * c)), w=rev1[:, None],
-                      w2=rev2[:, None], P=P, S3=S3, I3n=I3n, ones_n=ones_n, neg_w=-rev1[:, None],
+                      w2=rev2[:, None], P=P, S3=S3, I3n=I3n, neg_w=-rev1[:, None],
                       d_diag=d_diag)
 
 

@@ -193,7 +193,7 @@ def check_lam(lam: object) -> float:
     return _positive_float("lam", lam, "path-effort weight, dimensionless")
 
 
-def check_lead(lead: object, cfg: PPCConfig) -> float:
+def check_lead(lead: object) -> float:
     try:
         x = float(lead)  # type: ignore[arg-type]
     except (TypeError, ValueError):

@@ -29,13 +29,13 @@ import time
 import warnings
 from collections import deque
 from dataclasses import dataclass, fields, replace
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ppc_opt.confidence import GAIN_FLOOR, AlphaFilter, accel_gain, measurement_variance
 from ppc_opt.config import PPCConfig
-from ppc_opt.correct import Correction, _correct
+from ppc_opt.correct import MODES, Correction, Mode, _correct
 from ppc_opt.correct import identity as _identity
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
@@ -45,8 +45,6 @@ from ppc_opt.validation import check_solver, new_backend, validate_config
 if TYPE_CHECKING:
     from solvers import Backend
 
-Mode = Literal["closed", "qp", "auto"]
-_MODES = ("closed", "qp", "auto")
 
 
 @dataclass(slots=True)
@@ -157,7 +155,6 @@ def _vec3(name: str, x: Any, unit: str) -> tuple[np.ndarray, list[float]]:
     return a, t
 
 
-
 def _is_real(x: object) -> bool:
     """A real number (Python or NumPy scalar), not a bool."""
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
@@ -202,7 +199,7 @@ class PPC:
         cfg = PPCConfig() if config is None else config
         if not isinstance(cfg, PPCConfig):
             raise PPCInputError("config", "a PPCConfig", type(cfg).__name__)
-        if mode not in _MODES:
+        if mode not in MODES:
             raise PPCInputError("mode", "one of 'closed', 'qp', 'auto'", repr(mode))
         validate_config(cfg)
         if not (cfg.grasp_radius_m >= 0.0 and math.isfinite(cfg.grasp_radius_m)):
