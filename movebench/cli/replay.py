@@ -14,13 +14,19 @@ from movebench.envs import register_envs
 def add_parser(sub) -> None:
     p = sub.add_parser("replay", help="ManiSkill's replay_trajectory with the MoveBench ids registered",
                        add_help=False)
-    p.add_argument("traj_path", help="a MoveBench .h5 trajectory file")
+    # Our --help prints ManiSkill's options too (its parser owns every other option).
+    p.add_argument("-h", "--help", action="store_true", help="show this command's and ManiSkill's options")
+    p.add_argument("traj_path", nargs="?", help="a MoveBench .h5 trajectory file")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="options for mani_skill.trajectory.replay_trajectory")
 
 
 def run(args: argparse.Namespace) -> int:
     from mani_skill.trajectory import replay_trajectory  # function-level: the simulator
 
+    if args.help or args.traj_path is None or "-h" in args.rest or "--help" in args.rest:
+        print("movebench replay TRAJ_PATH [options]: ManiSkill's replay_trajectory with the MoveBench ids "
+              "registered; TRAJ_PATH is a MoveBench .h5 file (its .json beside it). Its options:\n")
+        replay_trajectory.parse_args(["--help"])  # prints ManiSkill's options and exits
     traj = Path(args.traj_path)
     for f in (traj, traj.with_suffix(".json")):
         if not f.is_file():

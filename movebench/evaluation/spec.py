@@ -312,6 +312,17 @@ def check_policy_spec(spec: str) -> None:
 EVAL_PPC_DEFAULTS: dict[str, Any] = {"solver_time_limit_s": None}
 
 
+def _type_text(hint: Any) -> str:
+    """A PPCConfig field's type in words: ``float`` -> "a number", ``float | None`` ->
+    "a number or None", tuples and literals as Python writes them."""
+    words = {float: "a number", int: "an integer", bool: "true or false", str: "a string", type(None): "None"}
+    if hint in words:
+        return words[hint]
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " or ".join(_type_text(h) for h in typing.get_args(hint))
+    return f"a value of type {hint}"
+
+
 def _split_top_level(text: str) -> list[str]:
     """``text`` split at commas outside parentheses/brackets."""
     items, depth, start = [], 0, 0
@@ -370,7 +381,7 @@ def parse_ppc_overrides(spec: str) -> dict[str, Any]:
             value = ast.literal_eval(literal)
         except (ValueError, SyntaxError):
             if not _accepts_str(hints[k]):
-                raise SpecError("ppc", f"{k}: expected a value of type {hints[k]}, got {v!r}") from None
+                raise SpecError("ppc", f"{k}: expected {_type_text(hints[k])}, got {v!r}") from None
             value = v
         is_float = hints[k] is float or (typing.get_origin(hints[k]) in (typing.Union, types.UnionType)
                                          and float in typing.get_args(hints[k]))

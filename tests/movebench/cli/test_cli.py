@@ -113,6 +113,17 @@ def test_a_bad_flag_of_any_subcommand_ends_in_one_line_naming_it(tmp_path, argv,
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv", [["replay", "--help"], ["replay"]])
+def test_replay_help_shows_its_own_and_maniskills_options(argv, capsys):
+    from movebench.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code in (0, None)
+    out = capsys.readouterr().out
+    assert out.startswith("movebench replay TRAJ_PATH [options]") and "--count" in out  # a ManiSkill option
+
+
 def test_spec_error_survives_pickling():
     """Worker processes send it back to the driver (a worker that cannot load the policy)."""
     import pickle
