@@ -24,10 +24,10 @@ DEMO_ENVS = "Static,MovingHard,AccelHard,Teleport"
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="runs/demo")
-    p.add_argument("--envs", default=DEMO_ENVS)
-    p.add_argument("--trials", type=int, default=10)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default="runs/demo", help="results folder (resumed if it exists; default runs/demo)")
+    p.add_argument("--envs", default=DEMO_ENVS, help=f"'all' or comma-separated env names (default {DEMO_ENVS})")
+    p.add_argument("--trials", type=int, default=10, help="seeds per env (default 10)")
+    p.add_argument("--workers", type=int, default=2, help="parallel episode processes (default 2)")
 
 
 def add_parser(sub) -> None:

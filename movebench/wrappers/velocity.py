@@ -92,6 +92,11 @@ def _check_nonneg(name: str, x: float, unit: str) -> float:
     return x
 
 
+def minmod(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per axis: the smaller magnitude of ``a`` and ``b`` where they agree in sign, else 0."""
+    return np.where(a * b > 0.0, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
+
+
 def rotate(v: np.ndarray, axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """Rodrigues rotation of ``v`` about the unit ``axis`` by ``angle_rad``."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
@@ -117,6 +122,14 @@ class OracleVelocity:
         uniformly random axis perpendicular to ``v``.
     seed : int, optional
         Noise seed; :meth:`reset` with a seed replaces it.
+    limit_accel : bool
+        False (default): ``accel`` is the latest second difference. True: the minmod
+        of the last two second differences, per axis (the slope limiter of TVD
+        schemes): their smaller value where they agree in sign, else 0. A sustained
+        acceleration passes unchanged (two equal differences); a velocity step (a
+        stop, a start, a new heading, a jump) is one isolated difference and gives 0,
+        so PPC does not extrapolate it as ``a t^2 / 2`` over a chunk
+        (docs/wrapper.md "The acceleration of a velocity step").
 
     Notes
     -----
@@ -135,7 +148,7 @@ class OracleVelocity:
 
     def __init__(self, v_max_mps: float = V_MAX_MPS, dt_s: float = DT_S, sigma_v: float = 0.0,
                  sigma_theta_deg: float = 0.0, direction_noise: Literal["planar", "3d"] = "planar",
-                 seed: int | None = None) -> None:
+                 seed: int | None = None, limit_accel: bool = False) -> None:
         self.v_max_mps = _check_pos("v_max_mps", v_max_mps)
         self.dt_s = _check_pos("dt_s", dt_s)
         self.sigma_v = _check_nonneg("sigma_v", sigma_v, "relative")
@@ -143,6 +156,9 @@ class OracleVelocity:
         if direction_noise not in ("planar", "3d"):
             raise ValueError(f"direction_noise: expected 'planar' or '3d', got {direction_noise!r}")
         self.direction_noise = direction_noise
+        if limit_accel not in (0, 1):  # bool, or the 0 / 1 of a velocity spec text
+            raise ValueError(f"limit_accel: expected True or False (0 or 1), got {limit_accel!r}")
+        self.limit_accel = bool(limit_accel)
         self._seed = seed
         self.reset(seed)
 
@@ -156,8 +172,11 @@ class OracleVelocity:
         return self.sigma_v > 0.0 or self.sigma_theta_deg > 0.0
 
     def config(self) -> dict:
-        return {"source": "oracle", "v_max_mps": self.v_max_mps, "dt_s": self.dt_s, "sigma_v": self.sigma_v,
-                "sigma_theta_deg": self.sigma_theta_deg, "direction_noise": self.direction_noise}
+        cfg = {"source": "oracle", "v_max_mps": self.v_max_mps, "dt_s": self.dt_s, "sigma_v": self.sigma_v,
+               "sigma_theta_deg": self.sigma_theta_deg, "direction_noise": self.direction_noise}
+        if self.limit_accel:  # only when set: the default's record headers stay as they were
+            cfg["limit_accel"] = True
+        return cfg
 
     def reset(self, seed: int | None = None) -> None:
         """New episode (forget the previous position); reseed the noise when ``seed`` is given."""
@@ -165,6 +184,7 @@ class OracleVelocity:
         self._prev: np.ndarray | None = None
         self._prev_v: np.ndarray | None = None
         self._prev_var = 0.0
+        self._prev_diff: np.ndarray | None = None
 
     def _noise(self, v: np.ndarray) -> np.ndarray:
         speed = float(np.linalg.norm(v))
@@ -203,6 +223,10 @@ class OracleVelocity:
         if not first:  # the first reading's v = 0 is no difference: no acceleration from it
             self._prev_v = v
             self._prev_var = var
+        if self.limit_accel and accel is not None:
+            diff, prev = accel, self._prev_diff
+            self._prev_diff = diff
+            accel = np.zeros(3) if prev is None else minmod(diff, prev)
         return VelocityEstimate(v, accel, var, accel_var)
 
 

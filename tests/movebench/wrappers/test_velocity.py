@@ -40,6 +40,42 @@ def test_oracle_accel_is_the_second_difference():
     np.testing.assert_allclose(est[4].accel, [2e-4, 1e-4, 0.0], rtol=1e-9, atol=1e-18)
 
 
+def test_limited_accel_keeps_a_sustained_acceleration():
+    pos = line((0.001, 0.0, 0.0), 8, a=(2e-4, -1e-4, 0.0))
+    plain, limited = feed(OracleVelocity(), pos), feed(OracleVelocity(limit_accel=True), pos)
+    assert limited[2].accel is not None and not limited[2].accel.any()  # one difference: nothing to agree with
+    for k in range(3, 8):
+        np.testing.assert_allclose(limited[k].accel, plain[k].accel, rtol=1e-9, atol=1e-18)
+        np.testing.assert_allclose(limited[k].accel, [2e-4, -1e-4, 0.0], rtol=1e-6, atol=1e-18)
+        np.testing.assert_array_equal(limited[k].v, plain[k].v)            # v is untouched
+
+
+@pytest.mark.parametrize("v_after", [(0.0, 0.0, 0.0), (0.007, 0.0, 0.0), (0.0, 0.0035, 0.0)],
+                         ids=["stop", "speed-up", "new-heading"])
+def test_limited_accel_drops_a_velocity_step(v_after):
+    # StopAndGo / RandomWalk: constant velocity, one step change, constant again.
+    v0, v1 = np.array([0.0035, 0.0, 0.0]), np.array(v_after)
+    pos = [np.zeros(3)]
+    for k in range(10):
+        pos.append(pos[-1] + (v0 if k < 5 else v1))
+    plain, limited = feed(OracleVelocity(), pos), feed(OracleVelocity(limit_accel=True), pos)
+    step = next(k for k in range(len(pos)) if plain[k].accel is not None and np.abs(plain[k].accel).max() > 1e-9)
+    np.testing.assert_allclose(plain[step].accel, v1 - v0, atol=1e-15)     # the plain impulse ...
+    for e in limited[2:]:
+        assert np.abs(e.accel).max() < 1e-15                             # ... is never extrapolated
+
+
+def test_limited_accel_is_a_velocity_spec_parameter_recorded_only_when_set():
+    from movebench.evaluation.spec import SpecError, make_velocity
+
+    src = make_velocity("oracle:limit_accel=1")
+    assert isinstance(src, OracleVelocity) and src.limit_accel
+    assert src.config()["limit_accel"] is True
+    assert "limit_accel" not in make_velocity("oracle").config()          # old record headers unchanged
+    with pytest.raises(SpecError, match="limit_accel"):
+        make_velocity("oracle:limit_accel=0.5")
+
+
 def test_oracle_caps_at_vmax_dt_keeping_direction():
     o = OracleVelocity(v_max_mps=1.0, dt_s=0.05)
     o.update([0.0, 0.0, 0.0])
