@@ -181,9 +181,9 @@ class CVXPYBackend(Backend):
 
     name = "cvxpy"
     supports_cones = True
-    # Re-canonicalisation plus Clarabel: 12 / 31 / 190 ms (P10 / median / P90) per PPC
-    # problem on the 2-core machine under load (docs/solvers.md).
-    min_time_limit_s = 0.2
+    # Re-canonicalisation plus Clarabel: 9 / 14 / 79 ms (P10 / median / P90) of wall time
+    # per PPC problem on the idle 2-core machine (docs/solvers.md).
+    min_time_limit_s = 0.1
     defaults: ClassVar[dict[str, Any]] = {
         "use_cones": True, "tol": 1e-13, "retry_tol": 1e-11, "tol_feas": 1e-10,
         "max_iter": 200, "cost_scale_max": 1e4, "solver_options": {},

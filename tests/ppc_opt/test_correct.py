@@ -351,7 +351,7 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
     tight = PPCConfig(backend=backend, solver_time_limit_s=1e-9)
     free = PPCConfig(backend=backend, solver_time_limit_s=None)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # cvxpy's "needs up to 0.2 s": meant here
+        warnings.simplefilter("ignore", RuntimeWarning)  # cvxpy's "needs up to 0.1 s": meant here
         c = _correct(chunk, v, mode="qp", tcp=tcp, config=tight, solver=solvers.backend_class(backend)())
     ref = _correct(chunk, v, mode="qp", tcp=tcp, config=free, solver=solvers.backend_class(backend)())
     assert ref.status == "ok" and not ref.time_limit_exceeded
@@ -367,7 +367,7 @@ def test_a_converged_solve_past_its_time_limit_is_kept_and_flagged(backend):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_the_default_time_limit_warns_only_for_a_backend_that_cannot_meet_it(backend):
     """The shipped 1 ms limit: the real-time backends solve the binding case silently;
-    the CVXPY reference (``min_time_limit_s`` 0.2 s) is warned about, since its solves
+    the CVXPY reference (``min_time_limit_s`` 0.1 s) is warned about, since its solves
     stop at the limit and fall back."""
     chunk, v, tcp = _binding_case()
     cfg = PPCConfig(backend=backend)
