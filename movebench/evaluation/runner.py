@@ -126,14 +126,25 @@ def load_results(*out_dirs: str | os.PathLike) -> tuple[list[EpisodeRecord], lis
 
     Several folders combine runs, e.g. new wrappers beside an earlier bare run; an
     episode key found in two files is refused (ValueError naming both), since the
-    report would otherwise count it twice. A provenance row holds the file, policy,
+    report would otherwise count it twice, and so are two files of one policy run under
+    different conditions (env configuration, inference delay, timing), whose episodes the
+    report would pair. A provenance row holds the file, policy,
     wrapper, episode count, code version (git commit, uncommitted-diff hash) and the
     PPC configuration.
     """
     records: list[EpisodeRecord] = []
     sources: list[dict[str, Any]] = []
     seen: dict[EpisodeKey, Path] = {}
+    conditions: dict[Any, tuple[dict[str, Any], Path]] = {}
     for path, header, recs in _results_files(out_dirs):
+        cond = _conditions(header)
+        policy = header.get("config", {}).get("policy", {}).get("spec")
+        if policy in conditions and conditions[policy][0] != cond:
+            first, where = conditions[policy]
+            diff = {k: (first.get(k), cond.get(k)) for k in sorted(set(first) | set(cond)) if first.get(k) != cond.get(k)}
+            raise ValueError(f"results: {where} and {path} ran {policy!r} under different conditions {diff}; "
+                             "a report pairs their episodes, so combine only runs of one delay, timing and env")
+        conditions.setdefault(policy, (cond, path))
         for r in recs:
             if r.key in seen:
                 raise ValueError(f"results: episode {r.key} is in both {seen[r.key]} and {path}; "
@@ -156,6 +167,14 @@ def load_records(*out_dirs: str | os.PathLike) -> list[EpisodeRecord]:
 def results_sources(*out_dirs: str | os.PathLike) -> list[dict[str, Any]]:
     """The provenance rows of :func:`load_results`."""
     return load_results(*out_dirs)[1]
+
+
+def _conditions(header: dict[str, Any]) -> dict[str, Any]:
+    """What every wrapper of one policy must share for its episodes to pair: the env
+    configuration (``max_steps`` ...), the inference delay and the timing."""
+    cfg = header.get("config", {})
+    wrapper = cfg.get("wrapper", {})
+    return {"env": cfg.get("env"), "delay_steps": wrapper.get("delay_steps"), "timing": wrapper.get("timing")}
 
 
 def _results_files(out_dirs: Sequence[str | os.PathLike]):

@@ -12,7 +12,9 @@ Tables
    intervals. Dyn.Only and All pool the episodes of their envs (with the same trial
    count per env this is the mean of the per-env rates).
 2. **Gain over the bare policy**: points over ``open_loop`` with the same policy,
-   and the exact McNemar p-value on the paired episodes (same env and seed).
+   and the exact McNemar p-value on the paired episodes (same env and seed). When
+   the two do not hold the same episodes (combined or partial runs), both are taken on
+   the paired episodes only and the cell says how many (``paired_n``).
 3. **alpha distribution** per env (App. C): chunk resets, median, P90, max,
    share with alpha >= 2, share at the chunk budget alpha = T/K.
 4. **nu_t activation** per env: share of chunk resets where the sim-consistency gate
@@ -186,8 +188,12 @@ def grouped_success(records: Sequence[EpisodeRecord], group: Callable[[EpisodeRe
                     pa.append(by[m][g][k])
                     pb.append(bare[g][k])
             cmp = mcnemar_paired(pa, pb) if pa else None
-            gains[label] = {"points": 100.0 * (cells[label]["rate"] - float(np.mean(b_outs))),
-                            "mcnemar": None if cmp is None else cmp.to_dict()}
+            if len(pa) == len(outs) == len(b_outs):  # the same episodes on both sides (every shipped run)
+                gains[label] = {"points": 100.0 * (cells[label]["rate"] - float(np.mean(b_outs))),
+                                "mcnemar": None if cmp is None else cmp.to_dict()}
+            elif pa:  # partial or combined runs: the gain on the episodes both ran, and how many
+                gains[label] = {"points": 100.0 * (float(np.mean(pa)) - float(np.mean(pb))),
+                                "mcnemar": cmp.to_dict() if cmp is not None else None, "paired_n": len(pa)}
         rows.append({"policy": m[0], "wrapper": m[1], "label": _label(m), "cells": cells, "gain_vs_bare": gains})
     return {"columns": [label for label, _ in columns], "column_envs": {label: list(e) for label, e in columns},
             "bare_wrapper": bare_wrapper, "rows": rows}
@@ -423,7 +429,8 @@ def _success_sections(s: dict[str, Any], title: str, gain_title: str) -> list[st
                 cells.append("–")
                 continue
             p = g["mcnemar"]["p_value"] if g["mcnemar"] else None
-            cells.append(f"{g['points']:+.1f} (p={p:.2g})" if p is not None else f"{g['points']:+.1f}")
+            n = f", {g['paired_n']} paired" if "paired_n" in g else ""  # not every episode had a partner
+            cells.append(f"{g['points']:+.1f} (p={p:.2g}{n})" if p is not None else f"{g['points']:+.1f}")
         rows.append([r["label"], *cells])
     parts += [md_table(["Method", *cols], rows) if rows else "_no method beside the bare policy_", ""]
     return parts

@@ -14,9 +14,10 @@ deployment: ``decay_m = 0.01``, ``buffer_size = 20`` (chunks kept), ``exec_horiz
 
 Decisions (docs/evaluation.md):
 
-* Chunks are aligned to the tick they were *computed* for: row ``i`` of a chunk
-  issued at tick ``s`` predicts tick ``s + i``, also when it arrives ``d`` ticks late.
-  Only rows for the current tick are ever read, so stale rows drop out by themselves.
+* Chunks are aligned by the latency model's timing: row ``i`` of a chunk issued at
+  tick ``s`` and delivered ``d`` ticks late is for tick ``s + d + i`` under the default
+  ``timing="shift"``, and for tick ``s + i`` under ``timing="drop"``, where the rows for
+  past ticks drop out by themselves. Only rows for the current tick are ever read.
 * With one inference engine (:mod:`movebench.wrappers.latency`) a query every step becomes a
   query every ``max(1, d)`` steps; the ensemble averages whatever is buffered.
 * ACT's reference code drops predictions that are exactly zero in every dimension

@@ -3,8 +3,10 @@
 Execute ``min(horizon, T_policy)`` rows of each chunk, then re-query. The paper caps
 the execution horizon of every chunk-boundary method at 10 env steps ("Comparison
 Baseline Deployment"), so ``horizon = 10`` is the baseline every gain is measured
-against. Under inference latency ``d`` the executed rows are ``d .. d+H-1`` of each
-chunk (:mod:`movebench.wrappers.latency`): the same number of rows, the stale ones dropped.
+against. Under inference latency ``d`` (:mod:`movebench.wrappers.latency`) the executed
+rows are ``0 .. H-1`` of each chunk with the default ``timing="shift"`` (the chunk starts
+when it arrives), and ``d .. d+H-1`` with ``timing="drop"`` (the rows for the ticks that
+passed during the call are dropped): the same number of rows either way.
 """
 from __future__ import annotations
 

@@ -5,8 +5,9 @@ Every env step the adapter feeds PPC the realised TCP position
 position. At each chunk reset (a chunk delivered by the latency model) it calls
 :meth:`ppc_opt.PPC.correct` with
 
-* the chunk's live rows (rows for ticks from now on; the stale ones are dropped as by
-  every wrapper, :mod:`movebench.wrappers.latency`), padded to ``config.T`` rows by repeating
+* the chunk's live rows (rows for ticks from now on: every row under the default
+  ``timing="shift"``; under ``timing="drop"`` the stale ones are dropped as by every
+  wrapper, :mod:`movebench.wrappers.latency`), padded to ``config.T`` rows by repeating
   the last live row when latency left fewer -- the same "continue as it was heading"
   rule :mod:`ppc_opt.warp` applies beyond ``T``;
 * the velocity source's estimate ``v`` (m/step), its acceleration (when the source

@@ -53,7 +53,7 @@ def test_parse_env_ids():
     (["--velocity", "kalman"], "movebench eval: --velocity: expected 'oracle[:k=v,...]'"),
     (["--policy", "bc:/nonexistent"], "movebench eval: --policy: 'bc:/nonexistent': no checkpoint folder"),
     (["--policy", "bc:docs"], "movebench eval: --policy: 'bc:docs': policy checkpoint docs: missing policy.json"),
-    (["--policy", "bc"], "movebench eval: --policy: expected 'scripted', 'bc:PATH' or 'lerobot:PATH'"),
+    (["--policy", "bc"], "movebench eval: --policy: expected 'scripted', 'bc:PATH', 'lerobot:PATH' or 'py:MODULE:FACTORY'"),
     (["--delay", "-1"], "movebench eval: --delay: expected an int >= 0 (env steps), got -1"),
     (["--seed-offset", "-3"], "movebench eval: --seed-offset: expected an int >= 0, got -3"),
     (["--trials", "0"], "movebench eval: --trials: expected an int >= 1, got 0"),

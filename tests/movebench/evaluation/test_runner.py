@@ -291,5 +291,15 @@ def test_report_combines_folders_and_refuses_overlapping_runs(smoke_run, tmp_pat
         load_records(a, b)
     with pytest.raises(SystemExit, match="--results: episode .* is in both"):
         main(["report", "--results", str(a), str(b)])
+
+    # PPC at another delay beside this bare run: the report would pair unlike episodes.
+    c = tmp_path / "ppc_d0"
+    c.mkdir()
+    lines = (out / "scripted__ppc_auto.jsonl").read_text().splitlines(keepends=True)
+    header = json.loads(lines[0])
+    header["config"]["wrapper"]["delay_steps"] = 0
+    (c / "scripted__ppc_auto.jsonl").write_text(json.dumps(header) + "\n" + "".join(lines[1:]))
+    with pytest.raises(ValueError, match=r"ran 'scripted' under different conditions \{'delay_steps': \(2, 0\)\}"):
+        load_records(a, c)
     with pytest.raises(ValueError, match="is not a folder"):
         load_records(tmp_path / "missing")

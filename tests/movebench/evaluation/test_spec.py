@@ -130,7 +130,7 @@ def test_study_switches_parse_from_ppc():
     ("alpha_fixed=9", r"config\.alpha_fixed: expected None or a pace factor in \[1, T/K\] = \[1, 8\]"),
     ("beta_out=1.5", r"config\.beta_out: expected None \(derived"),
     ("nu_baseline=tick", r"config\.nu_baseline: expected 'step', 'chunk' or 'episode'"),
-    ("use_latch=maybe", r"use_latch: expected a value of type <class 'bool'>"),
+    ("use_latch=maybe", r"use_latch: expected true or false, got 'maybe'"),
     ("use_latch=0", r"config\.use_latch: expected True or False"),
     ("lucas_branch=false,second_order=off", r"config\.lucas_branch: expected True with second_order='off'"),
 ])

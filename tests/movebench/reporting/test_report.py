@@ -206,3 +206,19 @@ def test_family_and_object_tables_pool_and_pair_by_env_and_seed():
     md = render_markdown(rep)
     assert "## Success per motion family" in md and "| scripted + open_loop | 100.0 [63–100] | 50.0 [7–93] |" in md
     assert "## Success per object" in md
+
+
+def test_gain_of_runs_with_different_episodes_is_taken_on_the_pairs_only():
+    """Bare ran MovingEasy (all solved) and AccelHard (all failed), PPC only AccelHard (all
+    failed): the pooled rates differ by 50 points, the paired episodes by none."""
+    def rec(env, wrapper, seed, ok):
+        return EpisodeRecord(EpisodeKey(f"MoveBench-{env}-v1", "scripted", wrapper, seed), success=ok, steps=10)
+    recs = [rec("MovingEasy", "open_loop", s, True) for s in range(10)]
+    recs += [rec("AccelHard", w, s, False) for w in ("open_loop", "ppc_auto") for s in range(10)]
+    rep = build_report(recs)
+    row = next(r for r in rep["success"]["rows"] if r["wrapper"] == "ppc_auto")
+    g = row["gain_vs_bare"][DYN_ONLY]
+    assert g["points"] == 0.0 and g["paired_n"] == 10 and g["mcnemar"]["n"] == 10
+    assert row["gain_vs_bare"]["Accel H"]["points"] == 0.0
+    assert "paired_n" not in row["gain_vs_bare"]["Accel H"]              # same episodes: the plain form
+    assert "+0.0 (p=1, 10 paired)" in render_markdown(rep)
