@@ -22,14 +22,13 @@ shown beside them.
 from __future__ import annotations
 
 import argparse
-import math
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from movebench.evaluation.runner import load_records
-from movebench.reporting.stats import clopper_pearson, mcnemar_paired
+from movebench.reporting.stats import clopper_pearson, design_effect, mcnemar_paired, sign_flip_p
 
 STATIC = "MoveBench-Static-v1"
 
@@ -40,32 +39,6 @@ def _per_seed(records, policy_wrapper: tuple[str, str]) -> dict[int, dict[str, b
         if (r.key.policy, r.key.wrapper) == policy_wrapper and r.key.env != STATIC:
             out[r.key.seed][r.key.env] = bool(r.success)
     return out
-
-
-def _deff(per_seed: list[np.ndarray]) -> float:
-    """Clustered over independent variance of the pooled mean of ``per_seed`` values."""
-    x = np.concatenate(per_seed)
-    n, m = x.size, len(per_seed)
-    var_ind = x.var(ddof=1) / n
-    totals = np.array([c.sum() for c in per_seed])
-    sizes = np.array([c.size for c in per_seed])
-    mean = x.mean()
-    var_clu = m / (m - 1) * np.sum((totals - mean * sizes) ** 2) / n ** 2
-    return float(var_clu / var_ind) if var_ind > 0 else math.nan
-
-
-def _sign_flip_p(d: np.ndarray, rng: np.random.Generator, draws: int) -> float:
-    """Two-sided p of the mean of ``d`` (per-seed differences) under random sign flips."""
-    d = d[d != 0]
-    if d.size == 0:
-        return 1.0
-    obs = abs(d.sum())
-    if d.size <= 20:
-        signs = np.array(np.meshgrid(*[[-1, 1]] * d.size)).reshape(d.size, -1).T
-    else:
-        signs = rng.choice([-1.0, 1.0], size=(draws, d.size))
-    stats = np.abs(signs @ d)
-    return float((np.sum(stats >= obs - 1e-12) + (0 if d.size <= 20 else 1)) / (len(stats) + (0 if d.size <= 20 else 1)))
 
 
 def analyse(folder: Path, wrapper: str, bare: str, boot: int) -> dict:
@@ -95,11 +68,11 @@ def analyse(folder: Path, wrapper: str, bare: str, boot: int) -> dict:
     return {
         "folder": str(folder), "policy": pol, "n": n, "seeds": len(seeds),
         "bare": (100 * flat_b.mean(), clopper_pearson(int(flat_b.sum()), n), np.percentile(100 * rate_b, [2.5, 97.5]),
-                 _deff(xb)),
+                 design_effect(xb)),
         "wrapped": (100 * flat_a.mean(), clopper_pearson(int(flat_a.sum()), n),
-                    np.percentile(100 * rate_a, [2.5, 97.5]), _deff(xa)),
+                    np.percentile(100 * rate_a, [2.5, 97.5]), design_effect(xa)),
         "gain": (100 * (flat_a.mean() - flat_b.mean()), mc.p_value, np.percentile(100 * gain, [2.5, 97.5]),
-                 _deff(diff), _sign_flip_p(per_seed_d, rng, boot)),
+                 design_effect(diff), sign_flip_p(per_seed_d, rng, boot)),
     }
 
 

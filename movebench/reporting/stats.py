@@ -8,6 +8,9 @@
   ``min(1, 2 * P[X <= min(b, c)])``.
 * :func:`latency_summary` -- mean / median / P90 / P99 / max of timing samples
   (percentiles with NumPy's default linear interpolation).
+* :func:`design_effect` / :func:`sign_flip_p` -- the pooled mean of clustered outcomes
+  (one seed = one scene in every env): the clustered over the independent variance, and
+  a sign-flip test of per-cluster differences (``scripts/clustered_intervals.py``).
 """
 from __future__ import annotations
 
@@ -132,3 +135,42 @@ def latency_summary(samples: Iterable[float]) -> dict[str, float]:
         raise ValueError("samples: expected finite timing samples")
     return {"n": int(x.size), "mean": float(x.mean()), "median": float(np.median(x)),
             "p90": float(np.percentile(x, 90)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
+
+
+def design_effect(clusters: Sequence[np.ndarray]) -> float:
+    """Clustered over independent variance of the pooled mean of ``clusters``' values.
+
+    ``clusters``: one 1-D array per cluster (a seed's outcomes over the envs, or their
+    paired differences). The clustered variance is the ratio estimator's,
+    ``m/(m-1) sum_c (T_c - xbar n_c)^2 / n^2``; 1 for independent values, up to the
+    cluster size for identical ones. NaN when the values do not vary.
+    """
+    if len(clusters) < 2:
+        raise ValueError(f"clusters: expected at least 2 clusters, got {len(clusters)}")
+    x = np.concatenate([np.asarray(c, dtype=float) for c in clusters])
+    n, m = x.size, len(clusters)
+    var_ind = x.var(ddof=1) / n
+    if not var_ind > 0:
+        return float("nan")
+    mean = x.mean()
+    dev = np.array([np.sum(c) - mean * np.size(c) for c in clusters], dtype=float)
+    return float(m / (m - 1) * np.sum(dev ** 2) / n ** 2 / var_ind)
+
+
+def sign_flip_p(d: Sequence[float], rng: np.random.Generator | None = None, draws: int = 10000) -> float:
+    """Two-sided p of ``sum(d)`` (per-cluster differences) under random sign flips.
+
+    Exact enumeration for at most 20 non-zero differences, else ``draws`` Monte-Carlo
+    flips with the ``(hits + 1) / (draws + 1)`` estimate (never 0).
+    """
+    x = np.asarray(d, dtype=float)
+    x = x[x != 0]
+    if x.size == 0:
+        return 1.0
+    obs = abs(float(x.sum())) - 1e-12 * max(1.0, float(np.abs(x).sum()))
+    if x.size <= 20:
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * x.size)).reshape(x.size, -1).T
+        return float(np.mean(np.abs(signs @ x) >= obs))
+    rng = np.random.default_rng(0) if rng is None else rng
+    hits = int(np.sum(np.abs(rng.choice([-1.0, 1.0], size=(draws, x.size)) @ x) >= obs))
+    return (hits + 1) / (draws + 1)

@@ -6,7 +6,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from movebench.reporting.stats import clopper_pearson, latency_summary, mcnemar_exact, mcnemar_paired
+from movebench.reporting.stats import (
+    clopper_pearson,
+    design_effect,
+    latency_summary,
+    mcnemar_exact,
+    mcnemar_paired,
+    sign_flip_p,
+)
 
 
 @pytest.mark.parametrize("k, n, lo, hi", [
@@ -88,3 +95,38 @@ def test_latency_summary_numbers():
     assert e["n"] == 0 and np.isnan(e["mean"])
     with pytest.raises(ValueError, match="finite"):
         latency_summary([1.0, float("nan")])
+
+
+# ------------------------------------------------------------------ clustered outcomes
+
+
+def test_design_effect_is_one_for_independent_values_and_the_cluster_size_for_copies():
+    rng = np.random.default_rng(3)
+    indep = [rng.random(9) < 0.5 for _ in range(400)]
+    assert design_effect(indep) == pytest.approx(1.0, abs=0.12)
+    copies = [np.full(9, float(rng.random() < 0.5)) for _ in range(400)]   # one scene decides all envs
+    assert design_effect(copies) == pytest.approx(9.0, rel=0.01)
+    assert np.isnan(design_effect([np.ones(3), np.ones(3)]))                # nothing varies
+    with pytest.raises(ValueError, match="clusters"):
+        design_effect([np.ones(3)])
+
+
+def test_design_effect_matches_the_variance_of_cluster_resampling():
+    # The clustered variance it uses is what resampling whole clusters gives.
+    rng = np.random.default_rng(4)
+    clusters = [(rng.random(9) < p).astype(float) for p in rng.random(100)]
+    x = np.concatenate(clusters)
+    totals = np.array([c.sum() for c in clusters])
+    boot = rng.integers(0, 100, size=(20000, 100))
+    var_boot = np.var(totals[boot].sum(1) / 900.0)
+    assert design_effect(clusters) == pytest.approx(var_boot / (x.var(ddof=1) / x.size), rel=0.05)
+
+
+def test_sign_flip_p_exact_cases():
+    assert sign_flip_p([]) == 1.0 and sign_flip_p([0.0, 0.0]) == 1.0
+    assert sign_flip_p([1.0] * 5) == pytest.approx(2 / 32)            # all-plus or all-minus of 32
+    assert sign_flip_p([1.0, -1.0]) == 1.0
+    assert sign_flip_p([3.0, 1.0, 1.0]) == pytest.approx(2 / 8)       # |sum| = 5 for 2 of the 8 sign patterns
+    many = [0.5] * 40
+    p = sign_flip_p(many, draws=2000)
+    assert p == pytest.approx(1 / 2001)                                # the Monte-Carlo floor
