@@ -1,6 +1,6 @@
 """``movebench quickstart``: the README's main job, a short but real MoveBench comparison.
 
-    movebench quickstart                        # ~3 minutes on 2 cores, no downloads, no GPU
+    movebench quickstart                        # ~2 minutes on 2 cores (73 s measured), no downloads, no GPU
     python -m movebench.cli.quickstart          # the same (``make demo`` runs this)
 
 The scripted dynamics-blind chunk policy (:mod:`movebench.policies.scripted`) runs bare
@@ -33,7 +33,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def add_parser(sub) -> None:
     """Declare ``movebench quickstart``."""
     _add_arguments(sub.add_parser("quickstart", help="the README's main job: scripted policy bare vs PPC, "
-                                                     "4 envs x 10 seeds (~3 min)"))
+                                                     "4 envs x 10 seeds (~2 min)"))
 
 
 def run(args: argparse.Namespace) -> int:
