@@ -105,6 +105,11 @@ def validate_config(cfg: PPCConfig) -> None:
         _positive_float("config.solver_time_limit_s", cfg.solver_time_limit_s, "s")
 
 
+def is_real(x: object) -> bool:
+    """A real number (Python or NumPy scalar, float32 included), not a bool."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
 def _flag(name: str, value: object) -> None:
     if not isinstance(value, (bool, np.bool_)):
         raise PPCInputError(name, "True or False", repr(value))
@@ -115,12 +120,12 @@ def _check_switches(cfg: PPCConfig, T: int, K: int) -> None:
     for name in ("lucas_branch", "use_latch", "use_alpha", "use_delta", "alpha_cos_theta", "delta_perp_projection"):
         _flag(f"config.{name}", getattr(cfg, name))
     b_in = cfg.beta_in
-    if isinstance(b_in, (bool, np.bool_)) or not isinstance(b_in, numbers.Real) or not 0.0 < b_in < 1.0:
+    if not is_real(b_in) or not 0.0 < b_in < 1.0:
         raise PPCInputError("config.beta_in", "an EMA rate in (0, 1)", repr(b_in))
     if cfg.latch_sticky not in ("prior", "paper"):
         raise PPCInputError("config.latch_sticky", "'prior' or 'paper'", repr(cfg.latch_sticky))
     if cfg.alpha_fixed is not None:
-        if isinstance(cfg.alpha_fixed, (bool, np.bool_)) or not isinstance(cfg.alpha_fixed, numbers.Real):
+        if not is_real(cfg.alpha_fixed):
             raise PPCInputError("config.alpha_fixed", f"None or a pace factor in [1, T/K] = [1, {T / K:g}]",
                                 repr(cfg.alpha_fixed))
         a = _positive_float("config.alpha_fixed", cfg.alpha_fixed, f"pace factor in [1, T/K] = [1, {T / K:g}]")
@@ -135,7 +140,7 @@ def _check_switches(cfg: PPCConfig, T: int, K: int) -> None:
                             "remove; use second_order='exact' or 'paper')", cfg.lucas_branch)
     if cfg.beta_out is not None:
         b = cfg.beta_out
-        if isinstance(b, (bool, np.bool_)) or not isinstance(b, numbers.Real) or not 0.0 < b < 1.0:
+        if not is_real(b) or not 0.0 < b < 1.0:
             raise PPCInputError("config.beta_out", "None (derived: 1 - 2^(-K/T)) or an EMA rate in (0, 1)", repr(b))
     if cfg.nu_baseline not in ("step", "chunk", "episode"):
         raise PPCInputError("config.nu_baseline", "'step', 'chunk' or 'episode'", repr(cfg.nu_baseline))

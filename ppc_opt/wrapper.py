@@ -24,7 +24,6 @@ call per env step. docs/wrapper.md has the derivations and decisions; in short:
 from __future__ import annotations
 
 import math
-import numbers
 import time
 import warnings
 from collections import deque
@@ -40,7 +39,7 @@ from ppc_opt.correct import identity as _identity
 from ppc_opt.errors import PPCInputError
 from ppc_opt.gates import REASON_HOLDING, grasp_gate, nu_gate
 from ppc_opt.stabilizer import Latch
-from ppc_opt.validation import check_solver, new_backend, validate_config
+from ppc_opt.validation import check_solver, is_real, new_backend, validate_config
 
 if TYPE_CHECKING:
     from solvers import Backend
@@ -153,11 +152,6 @@ def _vec3(name: str, x: Any, unit: str) -> tuple[np.ndarray, list[float]]:
     if not (math.isfinite(t[0]) and math.isfinite(t[1]) and math.isfinite(t[2])):
         raise PPCInputError(name, f"finite values in {unit}", t)
     return a, t
-
-
-def _is_real(x: object) -> bool:
-    """A real number (Python or NumPy scalar), not a bool."""
-    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
 class PPC:
     """Stateful Pace-and-Path Correction wrapper around :func:`ppc_opt.correct`.
@@ -328,9 +322,9 @@ class PPC:
                           "jacobian= for the joint-velocity constraint. q will be removed.",
                           DeprecationWarning, stacklevel=2)
         _, vt = _vec3("v", v, "m/step")
-        if not (_is_real(v_var) and v_var >= 0.0 and not math.isnan(v_var)):
+        if not (is_real(v_var) and v_var >= 0.0 and not math.isnan(v_var)):
             raise PPCInputError("v_var", "a per-axis variance >= 0 in (m/step)^2", repr(v_var))
-        if not (_is_real(accel_var) and accel_var >= 0.0 and math.isfinite(accel_var)):
+        if not (is_real(accel_var) and accel_var >= 0.0 and math.isfinite(accel_var)):
             raise PPCInputError("accel_var", "a finite per-axis variance >= 0 in (m/step^2)^2", repr(accel_var))
         v_var, accel_var = float(v_var), float(accel_var)  # NumPy scalars (float32 ...) included
         a_gain = 1.0

@@ -135,10 +135,14 @@ def load_results(*out_dirs: str | os.PathLike) -> tuple[list[EpisodeRecord], lis
     records: list[EpisodeRecord] = []
     sources: list[dict[str, Any]] = []
     seen: dict[EpisodeKey, Path] = {}
+    # What every wrapper of one policy must share for its episodes to pair: the env
+    # configuration (max_steps ...), the inference delay and the timing.
     conditions: dict[Any, tuple[dict[str, Any], Path]] = {}
     for path, header, recs in _results_files(out_dirs):
-        cond = _conditions(header)
-        policy = header.get("config", {}).get("policy", {}).get("spec")
+        cfg = header.get("config", {})
+        wrapper = cfg.get("wrapper", {})
+        policy = cfg.get("policy", {}).get("spec")
+        cond = {"env": cfg.get("env"), "delay_steps": wrapper.get("delay_steps"), "timing": wrapper.get("timing")}
         if policy in conditions and conditions[policy][0] != cond:
             first, where = conditions[policy]
             diff = {k: (first.get(k), cond.get(k)) for k in sorted(set(first) | set(cond)) if first.get(k) != cond.get(k)}
@@ -151,9 +155,7 @@ def load_results(*out_dirs: str | os.PathLike) -> tuple[list[EpisodeRecord], lis
                                  "pass folders whose runs do not overlap")
             seen[r.key] = path
         records.extend(recs)
-        cfg = header.get("config", {})
-        wrapper = cfg.get("wrapper", {})
-        sources.append({"file": str(path), "policy": cfg.get("policy", {}).get("spec"),
+        sources.append({"file": str(path), "policy": policy,
                         "wrapper": wrapper.get("name"), "episodes": len(recs), "code": cfg.get("code", {}),
                         "ppc": wrapper.get("ppc")})
     return sorted(records, key=lambda r: r.key), sources
@@ -167,14 +169,6 @@ def load_records(*out_dirs: str | os.PathLike) -> list[EpisodeRecord]:
 def results_sources(*out_dirs: str | os.PathLike) -> list[dict[str, Any]]:
     """The provenance rows of :func:`load_results`."""
     return load_results(*out_dirs)[1]
-
-
-def _conditions(header: dict[str, Any]) -> dict[str, Any]:
-    """What every wrapper of one policy must share for its episodes to pair: the env
-    configuration (``max_steps`` ...), the inference delay and the timing."""
-    cfg = header.get("config", {})
-    wrapper = cfg.get("wrapper", {})
-    return {"env": cfg.get("env"), "delay_steps": wrapper.get("delay_steps"), "timing": wrapper.get("timing")}
 
 
 def _results_files(out_dirs: Sequence[str | os.PathLike]):
